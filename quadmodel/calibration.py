@@ -1,0 +1,141 @@
+"""Recovering what the report never prints — the mass ``m`` and the inflow term ``I_f / m`` —
+from the numbers it does print that depend on them.
+
+The vertical channel of the linear model is ``z_dot = v3``, ``v3_dot = (I_f/m) v3 + F_z/m``
+(eq. 7.4, 7.10). Three printed results constrain it:
+
+* the v3 pole of eq. 11.30, ``exp(T I_f/m) = 0.9964``;
+* the 12.8 deg phase margin of ``F_z -> z`` (Fig. 8.8);
+* the z row of eq. 11.56, ``K_s[z] = 4.17``, ``K_s[v3] = 1.70``: an LQ design of the same
+  channel with ``Q1 = 1`` on the z error (eq. 11.54) and an unknown input weight ``q``.
+
+Each is matched within its printed rounding; nothing here changes a model to hit a number.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+from scipy.optimize import brentq, least_squares
+
+from quadmodel import forces, linear
+from quadmodel.parameters import Parameters
+
+#: Printed values used here and their half-unit rounding, so that a residual of 1 is the
+#: edge of what the printed digits allow. The scorecard holds the same numbers for display.
+V3_POLE = (0.9964, 0.00005)          # eq. 11.30
+PHASE_MARGIN = (12.8, 0.05)          # Fig. 8.8 text, deg
+K_Z = (4.17, 0.005)                  # eq. 11.56, row 3, z column
+K_V3 = (1.70, 0.005)                 # eq. 11.56, row 3, v3 column
+Q1E_Z = 1.0                          # eq. 11.54
+
+
+def vertical_channel(m: float, inflow_per_mass: float, T: float | None = None) -> ct.StateSpace:
+    """``F_z -> z`` as a state-space model with states ``(z, v3)``; discrete if `T` given."""
+    sys = ct.ss([[0.0, 1.0], [0.0, inflow_per_mass]], [[0.0], [1.0 / m]], [[1.0, 0.0]], 0.0)
+    return ct.c2d(sys, T) if T else sys
+
+
+def v3_pole(m: float, inflow_per_mass: float, T: float) -> float:
+    """Discrete pole of the v3 state, ``exp(T I_f / m)`` (eq. 11.30, last entry)."""
+    del m
+    return float(np.exp(T * inflow_per_mass))
+
+
+def vertical_phase_margin(m: float, inflow_per_mass: float, T: float | None = None) -> float:
+    """Phase margin [deg] of ``F_z -> z`` under unity feedback (Fig. 8.8); ZOH if `T`."""
+    # The loop has one gain crossover near 1.5 rad/s; a coarse scan brackets it and
+    # root finding refines it, so 2000 points lose no accuracy.
+    return linear.margins(vertical_channel(m, inflow_per_mass, T), points=2000).phase_margin
+
+
+def vertical_lq_gains(m: float, inflow_per_mass: float, q: float, T: float) -> np.ndarray:
+    """``[K_z, K_v3]`` of ``dlqr`` on the discrete vertical channel, ``Q1 = diag(1, 0)``
+    (the z error weight of eq. 11.54) and input weight `q` on ``F_z``.
+
+    The reference states of eq. 11.40 are uncontrollable and do not change ``K_s``, so the
+    regulator on ``(z, v3)`` alone gives the z row of eq. 11.56.
+    """
+    sys = vertical_channel(m, inflow_per_mass, T)
+    K, _, _ = ct.dlqr(sys.A, sys.B, np.diag([Q1E_Z, 0.0]), np.array([[q]]))
+    return K.ravel()
+
+
+@dataclass(frozen=True)
+class MassEstimate:
+    """Joint fit of ``m`` [kg], ``I_f/m`` [1/s] and the z input weight ``q`` [1/N^2], with
+    the normalised residual of each printed number (|r| <= 1: within its rounding) and
+    the mass each piece of evidence implies on its own (``I_f/m`` from the v3 pole)."""
+
+    m: float
+    inflow_per_mass: float
+    q: float
+    residuals: dict[str, float]
+    m_from: dict[str, float]
+
+    @property
+    def If(self) -> float:
+        """``I_f`` [N s/m] implied by the fit, ``m * (I_f/m)``."""
+        return self.m * self.inflow_per_mass
+
+
+def _residuals(theta: np.ndarray, T: float, margin_discrete: bool) -> np.ndarray:
+    m, a, log_q = theta
+    K = vertical_lq_gains(m, a, float(np.exp(log_q)), T)
+    pm = vertical_phase_margin(m, a, T if margin_discrete else None)
+    return np.array([(v3_pole(m, a, T) - V3_POLE[0]) / V3_POLE[1],
+                     (pm - PHASE_MARGIN[0]) / PHASE_MARGIN[1],
+                     (K[0] - K_Z[0]) / K_Z[1],
+                     (K[1] - K_V3[0]) / K_V3[1]])
+
+
+def mass_from_margin(inflow_per_mass: float, T: float | None = None) -> float:
+    """The ``m`` whose ``F_z -> z`` phase margin is 12.8 deg (continuous, or ZOH at `T`)."""
+    return brentq(lambda m: vertical_phase_margin(m, inflow_per_mass, T) - PHASE_MARGIN[0],
+                  0.05, 5.0, xtol=1e-10)
+
+
+def mass_from_z_row(inflow_per_mass: float, T: float) -> tuple[float, float]:
+    """``(m, q)`` that reproduce both printed z-row gains of eq. 11.56 exactly."""
+    def gains_error(theta: np.ndarray) -> np.ndarray:
+        K = vertical_lq_gains(theta[0], inflow_per_mass, float(np.exp(theta[1])), T)
+        return K - np.array([K_Z[0], K_V3[0]])
+
+    sol = least_squares(gains_error, x0=[0.5, np.log(0.05)], xtol=1e-14, ftol=1e-14)
+    return float(sol.x[0]), float(np.exp(sol.x[1]))
+
+
+def mass_from_hover_slope(p: Parameters | None = None) -> np.ndarray:
+    """Mass [kg] implied by each row of Table A.2: its force change over step size is the
+    thrust slope at the hover stick, and the thrust there is ``m g`` (Appendix A.3)."""
+    p = p or Parameters()
+    table = forces.load_table_a2()
+    out = []
+    for slope in (table["force_N"] / table["step"]).to_numpy():
+        # thrust_slope is negative and has a minimum magnitude; take the root above it.
+        stick = brentq(lambda S: -forces.thrust_slope(S, p) - slope, 10.0, 100.0)
+        out.append(forces.thrust(stick, p) / p.g)
+    return np.array(out)
+
+
+def infer_mass(T: float = 0.01, margin_discrete: bool = False) -> MassEstimate:
+    """Least-squares ``(m, I_f/m, q)`` over the four printed numbers, each scaled by its
+    rounding. `margin_discrete` chooses whether Fig. 8.8's margin is of the ZOH model."""
+    sol = least_squares(_residuals, x0=[0.45, -0.36, np.log(0.05)],
+                        args=(T, margin_discrete), x_scale=[0.1, 0.01, 0.1],
+                        xtol=1e-12, ftol=1e-12)
+    m, a, log_q = sol.x
+    r = _residuals(sol.x, T, margin_discrete)
+    a_pole = float(np.log(V3_POLE[0]) / T)
+    m_from = {
+        "Fig. 8.8 margin (continuous)": mass_from_margin(a_pole),
+        "Fig. 8.8 margin (ZOH)": mass_from_margin(a_pole, T),
+        "eq. 11.56 z row": mass_from_z_row(a_pole, T)[0],
+        "Table A.2 thrust slopes (mean)": float(np.mean(mass_from_hover_slope())),
+    }
+    names = ("eq. 11.30 v3 pole", "Fig. 8.8 phase margin", "eq. 11.56 K_s[z,z]",
+             "eq. 11.56 K_s[z,v3]")
+    return MassEstimate(float(m), float(a), float(np.exp(log_q)),
+                        dict(zip(names, map(float, r))), m_from)

@@ -1,0 +1,144 @@
+"""Every physical and design constant of the model, each with its source in the report.
+
+`Parameters` is a frozen dataclass: derive a variant with `Parameters().replace(m=0.62)` or
+`with_overrides({"m": "0.62"})`; the original is never modified. Units are SI and radians;
+stick inputs are in the report's +-100 units (Table 1.1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+
+class ParameterError(ValueError):
+    """An unknown parameter name or a value the model cannot use."""
+
+
+def _p(default: float, unit: str, source: str, *, positive: bool = False) -> Any:
+    return field(default=default, metadata={"unit": unit, "source": source, "positive": positive})
+
+
+@dataclass(frozen=True)
+class Parameters:
+    """Constants of the X-3D-BL model (ch. 3-7) with their report sources.
+
+    The attitude transfer functions (eq. 4.4-4.6) are ``b0 / (s^2 + a1 s + a0)`` from stick
+    to body rate [rad/s per stick unit]. The thrust polynomial is eq. A.4 (upward thrust in N
+    from ``S_col``); eq. 3.26 is the same polynomial with the body-z sign.
+    """
+
+    # Attitude transfer functions, eq. 4.4-4.6 (= eq. 7.11-7.13).
+    b0_phi: float = _p(14.56, "rad/s^3", "eq. 4.4")
+    a1_phi: float = _p(67.08, "1/s", "eq. 4.4")
+    a0_phi: float = _p(870.6, "1/s^2", "eq. 4.4")
+    b0_theta: float = _p(10.67, "rad/s^3", "eq. 4.5")
+    a1_theta: float = _p(49.55, "1/s", "eq. 4.5")
+    a0_theta: float = _p(613.8, "1/s^2", "eq. 4.5")
+    b0_psi: float = _p(6.353, "rad/s^3", "eq. 4.6")
+    a1_psi: float = _p(27.42, "1/s", "eq. 4.6")
+    a0_psi: float = _p(187.9, "1/s^2", "eq. 4.6")
+
+    # Rigid body and forces.
+    g: float = _p(9.82, "m/s^2", "Appendix A.2: the g that reproduces eq. A.4 from Table A.1 "
+                  "(measurement 2); see notebook A", positive=True)
+    m: float = _p(0.407, "kg", "not printed; joint fit to eq. 11.30 (v3 pole), Fig. 8.8 "
+                  "(12.8 deg, ZOH model) and the z row of eq. 11.56 "
+                  "(quadmodel.calibration.infer_mass; notebook 07)", positive=True)
+    If: float = _p(-0.148, "N s/m", "the inflow term the report's linear model used, from the "
+                   "same fit (I_f/m = -0.364 1/s). Appendix A.3 prints I_f = -0.3559 N s/m, "
+                   "which with any m consistent with Fig. 8.8 and eq. 11.56 contradicts the "
+                   "v3 pole of eq. 11.30; see notebook 07")
+
+    # Thrust polynomial, eq. A.4 (upward thrust, N) = -(eq. 3.26).
+    c3: float = _p(0.0000018, "N", "eq. A.4 / 3.26, per stick unit^3")
+    c2: float = _p(-0.000055, "N", "eq. A.4 / 3.26, per stick unit^2")
+    c1: float = _p(-0.064, "N", "eq. A.4 / 3.26, per stick unit")
+    c0: float = _p(6.075, "N", "eq. A.4 / 3.26")
+
+    # Battery discharge offset on S_col, eq. 5.1 (Table A.3 to more digits).
+    d3: float = _p(-0.0000003883, "1/s^3", "eq. 5.1")
+    d2: float = _p(0.0003061, "1/s^2", "eq. 5.1")
+    d1: float = _p(-0.09536, "1/s", "eq. 5.1")
+
+    # Measurement noise, ch. 5.2: Gaussian, mean 0, variance 0.002 on positions and angles.
+    vicon_variance: float = _p(0.002, "m^2 or rad^2", "ch. 5.2")
+
+    # Sample time: not printed; 100 Hz Vicon (ch. 1.3) and eq. 11.30 = exp(p T) give 0.01 s.
+    T: float = _p(0.01, "s", "ch. 1.3 (Vicon 100 Hz); checked against eq. 11.30 in notebook 07",
+                  positive=True)
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                raise ParameterError(f"parameter {f.name!r} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ParameterError(f"parameter {f.name!r} must be finite, got {value!r}")
+            if f.metadata["positive"] and value <= 0:
+                raise ParameterError(
+                    f"parameter {f.name!r} must be > 0 ({f.metadata['unit']}), got {value!r}")
+
+    def replace(self, **changes: float) -> "Parameters":
+        """A copy with some values changed; unknown names raise `ParameterError`."""
+        unknown = sorted(set(changes) - set(names()))
+        if unknown:
+            raise ParameterError(
+                f"unknown parameter(s) {', '.join(unknown)}; known: {', '.join(names())}")
+        return dataclasses.replace(self, **{k: float(v) for k, v in changes.items()})
+
+    def as_dict(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
+
+    def transfer_function(self, axis: str) -> tuple[float, float, float]:
+        """``(b0, a1, a0)`` of the stick-to-body-rate model of `axis` (phi, theta or psi)."""
+        if axis not in ("phi", "theta", "psi"):
+            raise ParameterError(f"axis must be 'phi', 'theta' or 'psi', got {axis!r}")
+        return (getattr(self, f"b0_{axis}"), getattr(self, f"a1_{axis}"),
+                getattr(self, f"a0_{axis}"))
+
+    @property
+    def hover_force(self) -> float:
+        """Upward rotor force that balances gravity, ``m g`` [N]."""
+        return self.m * self.g
+
+
+def names() -> list[str]:
+    """Names of all parameters, in declaration order."""
+    return [f.name for f in dataclasses.fields(Parameters)]
+
+
+def describe() -> list[dict[str, Any]]:
+    """One row per parameter: name, default, unit, source."""
+    default = Parameters()
+    return [{"name": f.name, "value": getattr(default, f.name), "unit": f.metadata["unit"],
+             "source": f.metadata["source"]} for f in dataclasses.fields(Parameters)]
+
+
+def with_overrides(overrides: Mapping[str, str | float], base: Parameters | None = None
+                   ) -> Parameters:
+    """`base` (default parameters) with ``NAME=VALUE`` overrides parsed from strings.
+
+    Raises `ParameterError` naming the parameter for an unknown name or a value that is not a
+    finite number (or not positive where the model needs it).
+    """
+    parsed: dict[str, float] = {}
+    for name, raw in overrides.items():
+        try:
+            parsed[name] = float(raw)
+        except (TypeError, ValueError):
+            raise ParameterError(f"parameter {name!r}: {raw!r} is not a number") from None
+    return (base or Parameters()).replace(**parsed)
+
+
+def parse_assignments(items: list[str]) -> dict[str, str]:
+    """Parse ``["m=0.62", "If=-0.3"]`` into a dict; malformed items raise `ParameterError`."""
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip() or not value.strip():
+            raise ParameterError(f"--set expects NAME=VALUE, got {item!r}")
+        out[name.strip()] = value.strip()
+    return out
