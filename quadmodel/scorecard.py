@@ -1,0 +1,338 @@
+"""The reproduction scorecard: every number in ``data/published.toml`` next to the value the
+package computes, the tolerance its printed rounding allows, and a verdict.
+
+This is the only module that joins computed and published values. Each entry id maps to a
+function of the parameters that returns the computed value, and optionally the extra
+tolerance that the rounding of the report's own printed inputs propagates into it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import tomllib
+from dataclasses import asdict, dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from quadmodel import calibration, forces, linear
+from quadmodel.parameters import Parameters
+
+PUBLISHED = Path(__file__).resolve().parent.parent / "data" / "published.toml"
+VERDICTS = ("match", "deviates", "not computed")
+
+
+class ScorecardError(ValueError):
+    """A malformed ``published.toml`` entry."""
+
+
+@dataclass(frozen=True)
+class Computed:
+    """A computed value and the tolerance that rounding of printed inputs adds to it."""
+
+    value: float | list[float]
+    input_tolerance: float | list[float] = 0.0
+
+
+@dataclass(frozen=True)
+class Row:
+    id: str
+    source: str
+    quantity: str
+    unit: str
+    published: float | list[float]
+    computed: float | list[float] | None
+    tolerance: float
+    input_tolerance: float | list[float]
+    verdict: str
+    expected: str
+    note: str
+    max_error: float | None
+
+
+_REQUIRED = ("id", "source", "quantity", "unit", "published", "kind", "tolerance", "expected")
+
+
+def load_published(path: Path | str = PUBLISHED) -> list[dict]:
+    """Entries of ``published.toml``, checked for required fields and unique ids."""
+    with open(path, "rb") as fh:
+        entries = tomllib.load(fh).get("entry", [])
+    seen = set()
+    for k, e in enumerate(entries):
+        missing = [f for f in _REQUIRED if f not in e]
+        if missing:
+            raise ScorecardError(f"{path}: entry {k} ({e.get('id', '?')}) lacks {missing}")
+        if e["id"] in seen:
+            raise ScorecardError(f"{path}: duplicate id {e['id']!r}")
+        if e["kind"] not in ("scalar", "vector", "set"):
+            raise ScorecardError(f"{path}: {e['id']}: kind must be scalar, vector or set")
+        if e["expected"] not in VERDICTS:
+            raise ScorecardError(f"{path}: {e['id']}: expected must be one of {VERDICTS}")
+        seen.add(e["id"])
+    return entries
+
+
+# --- helpers ------------------------------------------------------------------------------
+
+def match_sets(published, computed) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal one-to-one pairing of two equal-length sets (complex allowed); returns the
+    computed values reordered to the published order and the absolute differences."""
+    pub = np.asarray(published, dtype=complex)
+    com = np.asarray(computed, dtype=complex)
+    cost = np.abs(pub[:, None] - com[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    order = np.empty(len(pub), dtype=int)
+    order[rows] = cols
+    return com[order], cost[rows, cols][np.argsort(rows)]
+
+
+def rounding_envelope(fn: Callable[[Parameters], np.ndarray], p: Parameters,
+                      half_widths: dict[str, float]) -> np.ndarray:
+    """Largest change of each output of `fn` over the corners of the box ``p ± half_widths``
+    (the rounding of printed inputs); set-valued outputs are paired by `match_sets`."""
+    nominal = np.asarray(fn(p))
+    spread = np.zeros(nominal.shape)
+    names = list(half_widths)
+    for signs in itertools.product((-1.0, 1.0), repeat=len(names)):
+        q = p.replace(**{n: getattr(p, n) + s * half_widths[n] for n, s in zip(names, signs)})
+        paired, diff = match_sets(nominal, fn(q))
+        spread = np.maximum(spread, diff)
+    return spread
+
+
+_TF_ROUNDING = {"phi": {"a1_phi": 0.005, "a0_phi": 0.05},
+                "theta": {"a1_theta": 0.005, "a0_theta": 0.05},
+                "psi": {"a1_psi": 0.005, "a0_psi": 0.05}}
+
+
+def _tf_poles(axis: str) -> Callable[[Parameters], np.ndarray]:
+    return lambda q: linear.attitude_tf(axis, q).poles()
+
+
+def _real_if_close(values: np.ndarray) -> list:
+    values = np.asarray(values)
+    if np.all(np.abs(values.imag) < 1e-12):
+        return values.real.tolist()
+    return [complex(v) if abs(v.imag) > 1e-12 else float(v.real) for v in values]
+
+
+# --- one function per entry -----------------------------------------------------------------
+
+def _delta_mass(p: Parameters) -> Computed:
+    t = forces.load_table_a1()
+    return Computed((t["initial_kg"] - t["scale_kg"]).round(10).tolist())
+
+
+def _thrust_coefficient(k: int) -> Callable[[Parameters], Computed]:
+    def compute(p: Parameters) -> Computed:
+        return Computed(float(forces.thrust_fit_from_table(2, p.g)[k]))
+    return compute
+
+
+def _inflow_ratios(p: Parameters) -> Computed:
+    t = forces.load_table_a2()
+    ratio = forces.inflow_ratios(t)
+    propagated = np.abs(ratio) * (0.00005 / t["force_N"].abs() + 0.005 / t["velocity_mps"].abs())
+    return Computed(ratio.tolist(), propagated.tolist())
+
+
+def _inflow_coefficient(p: Parameters) -> Computed:
+    return Computed(forces.inflow_coefficient())
+
+
+def _force_change(p: Parameters) -> Computed:
+    t = forces.load_table_a2()
+    slope = -float(forces.thrust_slope(forces.hover_stick(p), p))
+    return Computed((t["step"] * slope).tolist())
+
+
+def _if_in_model(p: Parameters) -> Computed:
+    return Computed(p.If)
+
+
+def _tf_poles_entry(axis: str) -> Callable[[Parameters], Computed]:
+    def compute(p: Parameters) -> Computed:
+        poles = _tf_poles(axis)(p)
+        env = rounding_envelope(_tf_poles(axis), p, _TF_ROUNDING[axis])
+        return Computed(_real_if_close(poles), env.tolist())
+    return compute
+
+
+def _yaw_phase_10hz(p: Parameters) -> Computed:
+    return Computed(linear.phase_at(linear.attitude_tf("psi", p), 2 * np.pi * 10.0))
+
+
+def _discrete_poles(p: Parameters) -> np.ndarray:
+    return np.linalg.eigvals(linear.discrete(p).A)
+
+
+def _discrete_poles_entry(p: Parameters) -> Computed:
+    rounding = {k: v for box in _TF_ROUNDING.values() for k, v in box.items()}
+    env = rounding_envelope(_discrete_poles, p, rounding)
+    return Computed(_real_if_close(_discrete_poles(p)), env.tolist())
+
+
+def _rank(which: int) -> Callable[[Parameters], Computed]:
+    return lambda p: Computed(linear.ranks(linear.discrete(p))[which])
+
+
+def _integrator_phase(p: Parameters) -> Computed:
+    d = linear.discrete(p)
+    w = 1.0
+    angle = linear.phase_at(linear.subsystem(d, "S_phi", "phi"), w)
+    rate = linear.phase_at(linear.attitude_tf("phi", p), w)
+    return Computed(angle - rate)
+
+
+def _pitch_phase(p: Parameters) -> Computed:
+    d = linear.discrete(p)
+    w = 1.0
+    return Computed(linear.phase_at(linear.subsystem(d, "S_theta", "x"), w)
+                    - linear.phase_at(linear.subsystem(d, "S_phi", "y"), w))
+
+
+def _phase_margin(p: Parameters) -> Computed:
+    return Computed(linear.margins(linear.subsystem(linear.discrete(p), "F_z", "z"))
+                    .phase_margin)
+
+
+COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
+    "table-A.1-delta-mass": _delta_mass,
+    "eq-A.4-a3": _thrust_coefficient(0),
+    "eq-A.4-a2": _thrust_coefficient(1),
+    "eq-A.4-a1": _thrust_coefficient(2),
+    "eq-A.4-a0": _thrust_coefficient(3),
+    "table-A.2-ratios": _inflow_ratios,
+    "A.3-If": _inflow_coefficient,
+    "table-A.2-force-change": _force_change,
+    "A.3-If-in-model": _if_in_model,
+    "table-8.1-phi": _tf_poles_entry("phi"),
+    "table-8.1-theta": _tf_poles_entry("theta"),
+    "table-8.1-psi": _tf_poles_entry("psi"),
+    "fig-8.3-yaw-phase-10Hz": _yaw_phase_10hz,
+    "eq-8.1-poles": _discrete_poles_entry,
+    "eq-11.30-poles": _discrete_poles_entry,
+    "eq-11.24-rank": _rank(0),
+    "eq-11.29-rank": _rank(1),
+    "fig-8.6-integrator-phase": _integrator_phase,
+    "fig-8.7-pitch-phase": _pitch_phase,
+    "fig-8.8-phase-margin": _phase_margin,
+}
+
+
+def _decimals_tolerance(published) -> np.ndarray:
+    """Half a unit in the last printed digit of each value ('1.000' -> 0.0005)."""
+    out = []
+    for v in np.atleast_1d(published):
+        text = repr(float(v))
+        digits = len(text.split(".")[1].rstrip("0")) if "." in text and "e" not in text else 0
+        out.append(0.5 * 10.0 ** -digits)
+    return np.array(out)
+
+
+def evaluate(entry: dict, p: Parameters) -> Row:
+    """Compute one entry and give its verdict."""
+    fn = COMPUTE.get(entry["id"])
+    base = dict(id=entry["id"], source=entry["source"], quantity=entry["quantity"],
+                unit=entry["unit"], published=entry["published"],
+                tolerance=float(entry["tolerance"]), expected=entry["expected"],
+                note=entry.get("note", ""))
+    if fn is None:
+        return Row(**base, computed=None, input_tolerance=0.0, verdict="not computed",
+                   max_error=None)
+    result = fn(p)
+    pub = np.atleast_1d(np.asarray(entry["published"], dtype=float))
+    com = np.atleast_1d(np.asarray(result.value, dtype=complex))
+    extra = np.broadcast_to(np.asarray(result.input_tolerance, dtype=float), com.shape)
+    tol = np.full(pub.shape, float(entry["tolerance"]))
+    if entry["id"] == "eq-11.30-poles":
+        tol = np.maximum(tol, _decimals_tolerance(pub))  # '1.000' is printed to 3 decimals
+    if pub.size != com.size:
+        verdict, max_error = "deviates", None
+    else:
+        if entry["kind"] == "set":
+            pub_c = pub.astype(complex)
+            cost = np.abs(pub_c[:, None] - com[None, :])
+            rows, cols = linear_sum_assignment(cost)
+            err = cost[rows, cols]
+            extra = extra[cols]
+        else:
+            err = np.abs(pub - com)
+        verdict = "match" if np.all(err <= tol + extra + 1e-12) else "deviates"
+        max_error = float(np.max(err))
+    value = result.value
+    return Row(**base, computed=value, input_tolerance=result.input_tolerance,
+               verdict=verdict, max_error=max_error)
+
+
+@lru_cache(maxsize=8)
+def _cached(p: Parameters) -> tuple[Row, ...]:
+    return tuple(evaluate(e, p) for e in load_published())
+
+
+def scorecard(p: Parameters | None = None) -> list[Row]:
+    """All rows of the scorecard for parameters `p` (default: the documented defaults)."""
+    return list(_cached(p or Parameters()))
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, complex):
+        return f"{v.real:.4g}{v.imag:+.3g}j"
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+def to_json(rows: list[Row]) -> str:
+    def clean(v):
+        if isinstance(v, complex):
+            return {"re": v.real, "im": v.imag}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        if isinstance(v, (np.floating, np.integer)):
+            return v.item()
+        return v
+    return json.dumps([{k: clean(v) for k, v in asdict(r).items()} for r in rows], indent=2,
+                      ensure_ascii=False)
+
+
+def to_text(rows: list[Row]) -> str:
+    lines = []
+    counts = {v: 0 for v in VERDICTS}
+    for r in rows:
+        counts[r.verdict] += 1
+        lines.append(f"{r.verdict.upper():<13} {r.id:<26} {r.source}  [{r.unit}]")
+        lines.append(f"    {r.quantity}")
+        lines.append(f"    published  {_fmt(r.published)}")
+        lines.append(f"    computed   {_fmt(r.computed)}")
+        tol = f"±{_fmt(r.tolerance)}"
+        if np.any(np.asarray(r.input_tolerance, dtype=float) > 0):
+            tol += f" (+ input rounding {_fmt(r.input_tolerance)})"
+        lines.append(f"    tolerance  {tol}")
+        if r.note:
+            lines.append(f"    note       {r.note}")
+    lines.append("")
+    lines.append(", ".join(f"{n} {v}" for v, n in counts.items()) + f" of {len(rows)} entries")
+    return "\n".join(lines)
+
+
+def to_frame(rows: list[Row]):
+    """The scorecard as a pandas DataFrame (for the notebooks)."""
+    import pandas as pd
+
+    return pd.DataFrame([{"id": r.id, "source": r.source, "quantity": r.quantity,
+                          "published": _fmt(r.published), "computed": _fmt(r.computed),
+                          "tolerance": r.tolerance, "verdict": r.verdict} for r in rows])
+
+
+# Keep calibration importable from here for the notebooks' provenance cells.
+__all__ = ["scorecard", "load_published", "evaluate", "to_json", "to_text", "to_frame",
+           "match_sets", "rounding_envelope", "calibration"]
