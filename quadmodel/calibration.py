@@ -15,6 +15,7 @@ Each is matched within its printed rounding; nothing here changes a model to hit
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import control as ct
 import numpy as np
@@ -120,6 +121,7 @@ def mass_from_hover_slope(p: Parameters | None = None) -> np.ndarray:
     return np.array(out)
 
 
+@lru_cache(maxsize=4)
 def infer_mass(T: float = 0.01, margin_discrete: bool = False) -> MassEstimate:
     """Least-squares ``(m, I_f/m, q)`` over the four printed numbers, each scaled by its
     rounding. `margin_discrete` chooses whether Fig. 8.8's margin is of the ZOH model."""

@@ -151,7 +151,7 @@ def _force_change(p: Parameters) -> Computed:
 
 
 def _if_in_model(p: Parameters) -> Computed:
-    return Computed(p.If)
+    return Computed(calibration.infer_mass(p.T, margin_discrete=True).If)
 
 
 def _tf_poles_entry(axis: str) -> Callable[[Parameters], Computed]:
@@ -332,7 +332,3 @@ def to_frame(rows: list[Row]):
                           "published": _fmt(r.published), "computed": _fmt(r.computed),
                           "tolerance": r.tolerance, "verdict": r.verdict} for r in rows])
 
-
-# Keep calibration importable from here for the notebooks' provenance cells.
-__all__ = ["scorecard", "load_published", "evaluate", "to_json", "to_text", "to_frame",
-           "match_sets", "rounding_envelope", "calibration"]
