@@ -1,0 +1,61 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+from quadmodel import forces
+from quadmodel.parameters import Parameters
+
+PRINTED = np.array([0.0000018, -0.000055, -0.064, 6.075])     # eq. A.4
+HALF_UNIT = np.array([0.00000005, 0.0000005, 0.0005, 0.0005])  # printed rounding
+
+
+def test_measurement_2_with_g_9_82_reproduces_eq_A4():
+    coef = forces.thrust_fit_from_table(2, 9.82)
+    assert np.all(np.abs(coef - PRINTED) <= HALF_UNIT)
+
+
+@pytest.mark.parametrize("measurement, g", [(1, 9.82), ("mean", 9.82), (2, 9.81), (1, 9.81)])
+def test_other_choices_do_not_reproduce_eq_A4(measurement, g):
+    coef = forces.thrust_fit_from_table(measurement, g)
+    assert not np.all(np.abs(coef - PRINTED) <= HALF_UNIT)
+
+
+def test_inflow_coefficient_is_the_mean_ratio_of_table_A2():
+    assert forces.inflow_coefficient() == pytest.approx(-0.3559, abs=0.00005)
+
+
+def test_thrust_inverse_and_hover_stick():
+    p = Parameters()
+    for S in (-80.0, -10.0, 33.0, 90.0):
+        assert forces.stick_for_thrust(float(forces.thrust(S, p)), p) == pytest.approx(S)
+    S_h = forces.hover_stick(p)
+    assert forces.thrust(S_h, p) == pytest.approx(p.m * p.g)
+    with pytest.raises(ValueError, match="outside"):
+        forces.stick_for_thrust(50.0, p)
+
+
+def test_battery_offset_is_eq_5_1():
+    t = np.array([0.0, 100.0, 450.0])
+    expected = -0.0000003883 * t**3 + 0.0003061 * t**2 - 0.09536 * t
+    np.testing.assert_allclose(forces.battery_offset(t), expected, rtol=1e-14)
+
+
+def test_bad_tables_get_clear_errors(tmp_path):
+    bad = tmp_path / "a1.csv"
+    pd.DataFrame({"measurement": [1], "rc_input": [0]}).to_csv(bad, index=False)
+    with pytest.raises(forces.DataError, match="missing column"):
+        forces.load_table_a1(bad)
+    t = forces.load_table_a2()
+    t.loc[2, "force_N"] = np.nan
+    t.to_csv(bad, index=False)
+    with pytest.raises(forces.DataError, match="force_N.*row 2"):
+        forces.load_table_a2(bad)
+    with pytest.raises(forces.DataError, match="four"):
+        forces.fit_thrust_polynomial([0, 1, 2], [0.1, 0.2, 0.3], 9.82)
+
+
+def test_fit_does_not_modify_its_input():
+    t = forces.load_table_a1()
+    before = t.copy()
+    forces.thrust_fit_from_table(2, 9.82, t)
+    pd.testing.assert_frame_equal(t, before)

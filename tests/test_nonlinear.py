@@ -1,0 +1,113 @@
+import numpy as np
+import pytest
+import sympy as sp
+
+from quadmodel import forces, linear, nonlinear, symbolic
+from quadmodel.parameters import Parameters
+
+
+def test_finite_difference_jacobian_at_hover_equals_A_B():
+    for p in (Parameters(), Parameters().replace(m=0.62, If=-0.3)):
+        A, B = nonlinear.numerical_jacobians(p)
+        sys = linear.continuous(p)
+        np.testing.assert_allclose(A, sys.A, atol=1e-6)
+        np.testing.assert_allclose(B, sys.B, atol=1e-6)
+
+
+@pytest.mark.parametrize("collective", ["F_z", "S_col"])
+def test_rhs_equals_the_sympy_state_equations_away_from_hover(collective):
+    p = Parameters()
+    f = symbolic.state_equations(collective)
+    u_sym = [symbolic.S_phi, symbolic.S_theta,
+             symbolic.F_z if collective == "F_z" else symbolic.S_col, symbolic.S_psi]
+    params = {sym: getattr(p, name) for sym, name in symbolic.PARAMETER_SYMBOLS.items()}
+    fn = sp.lambdify([list(symbolic.STATES), u_sym], f.subs(params), "numpy")
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        x = rng.normal(scale=0.5, size=15)
+        u = rng.uniform(-50, 50, size=4)
+        np.testing.assert_allclose(nonlinear.rhs(x, u, p, collective),
+                                   np.asarray(fn(x, u), dtype=float).ravel(), rtol=1e-12,
+                                   atol=1e-12)
+
+
+def test_hover_stick_is_an_equilibrium_of_the_stick_model():
+    p = Parameters()
+    dx = nonlinear.rhs(np.zeros(15), nonlinear.hover_input(p, "S_col"), p, "S_col")
+    np.testing.assert_allclose(dx, 0.0, atol=1e-12)
+
+
+def test_battery_offset_must_be_added_by_the_controller_to_hold_hover():
+    p = Parameters()
+    t = 300.0
+    u = nonlinear.hover_input(p, "S_col")
+    u[2] += forces.battery_offset(t, p)
+    dx = nonlinear.rhs(np.zeros(15), u, p, "S_col", t=t, battery=True)
+    np.testing.assert_allclose(dx, 0.0, atol=1e-12)
+    # Without the compensation the drained battery gives too little thrust: z accelerates down.
+    dx = nonlinear.rhs(np.zeros(15), nonlinear.hover_input(p, "S_col"), p, "S_col", t=t,
+                       battery=True)
+    assert dx[8] > 0.1
+
+
+def test_batch_evaluation_equals_row_by_row():
+    rng = np.random.default_rng(3)
+    X = rng.normal(scale=0.3, size=(6, 15))
+    U = rng.normal(size=(6, 4))
+    batch = nonlinear.rhs(X, U)
+    rows = np.array([nonlinear.rhs(x, u) for x, u in zip(X, U)])
+    np.testing.assert_allclose(batch, rows, rtol=0, atol=0)
+
+
+def _linear_states(u, p):
+    disc = linear.discrete(p)
+    x, out = np.zeros(15), [np.zeros(15)]
+    for uk in u:
+        x = disc.A @ x + disc.B @ uk
+        out.append(x)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("channel, amplitude", [(0, 0.5), (1, 0.5), (3, 0.5), (2, 0.01)])
+def test_small_perturbation_follows_the_linear_discrete_model(channel, amplitude):
+    p = Parameters()
+    N = 200
+    u = np.zeros((N, 4))
+    u[:, channel] = amplitude * np.sin(np.arange(N) * 0.05)
+    x_nl = nonlinear.open_loop(np.zeros(15), u, p, substeps=10)
+    x_lin = _linear_states(u, p)
+    excited = np.max(np.abs(x_lin), axis=0) > 0
+    # Tilting moves z and v3 only at second order (g phi^2 / 2 and the omega x v term).
+    second = np.zeros(15, dtype=bool)
+    if channel != 2:
+        second[[linear.STATE_NAMES.index("z"), linear.STATE_NAMES.index("v3")]] = True
+    scale = np.max(np.abs(x_lin), axis=0)
+    err = np.max(np.abs(x_nl - x_lin), axis=0)
+    assert np.all(err[excited] <= 2e-3 * scale[excited])
+    assert np.all(err[~excited & ~second] < 1e-12)
+    assert np.all(err[second] < 1e-2 * scale.max())
+
+
+def test_open_loop_does_not_modify_inputs_and_checks_shapes():
+    x0 = np.zeros(15)
+    u = np.ones((3, 4))
+    x0_copy, u_copy = x0.copy(), u.copy()
+    nonlinear.open_loop(x0, u)
+    np.testing.assert_array_equal(x0, x0_copy)
+    np.testing.assert_array_equal(u, u_copy)
+    with pytest.raises(nonlinear.SimulationError, match="15 entries"):
+        nonlinear.open_loop(np.zeros(12), u)
+    with pytest.raises(nonlinear.SimulationError, match="finite"):
+        nonlinear.open_loop(np.full(15, np.nan), u)
+    with pytest.raises(nonlinear.SimulationError, match="collective"):
+        nonlinear.rhs(x0, u[0], collective="throttle")
+
+
+def test_vicon_noise_has_the_variance_of_ch_5_2_and_is_seeded():
+    x = np.zeros((20000, 15))
+    y1 = nonlinear.vicon(x, np.random.default_rng(5))
+    y2 = nonlinear.vicon(x, np.random.default_rng(5))
+    np.testing.assert_array_equal(y1, y2)
+    assert y1.shape == (20000, 6)
+    assert np.var(y1) == pytest.approx(0.002, rel=0.03)
+    assert np.all(x == 0)

@@ -1,0 +1,89 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from quadmodel import scorecard
+from quadmodel.parameters import Parameters
+
+
+@pytest.fixture(scope="module")
+def rows():
+    return scorecard.scorecard()
+
+
+def test_every_entry_gives_its_expected_verdict(rows):
+    wrong = [(r.id, r.verdict, r.expected) for r in rows if r.verdict != r.expected]
+    assert not wrong
+
+
+def test_every_deviation_and_gap_is_explained_in_data(rows):
+    assert all(r.note.strip() for r in rows if r.verdict != "match")
+
+
+def test_every_computed_entry_has_a_function_and_every_function_an_entry(rows):
+    ids = {r.id for r in rows}
+    assert set(scorecard.COMPUTE) <= ids
+    assert {r.id for r in rows if r.verdict != "not computed"} == set(scorecard.COMPUTE)
+
+
+def test_a_wrong_model_turns_matches_into_deviations():
+    heavy = {r.id: r.verdict for r in scorecard.scorecard(Parameters().replace(m=1.0))}
+    assert heavy["fig-8.8-phase-margin"] == "deviates"
+    assert heavy["eq-11.30-poles"] == "deviates"
+    slow = {r.id: r.verdict for r in scorecard.scorecard(Parameters().replace(T=0.02))}
+    assert slow["eq-11.30-poles"] == "deviates"
+
+
+def test_set_matching_pairs_optimally():
+    paired, diff = scorecard.match_sets([1.0, 2.0, 3.0], [2.9, 1.1, 2.05])
+    np.testing.assert_allclose(paired, [1.1, 2.05, 2.9])
+    np.testing.assert_allclose(diff, [0.1, 0.05, 0.1])
+
+
+def test_malformed_published_file_is_rejected(tmp_path):
+    bad = tmp_path / "p.toml"
+    bad.write_text('[[entry]]\nid = "x"\nsource = "eq. 1"\n')
+    with pytest.raises(scorecard.ScorecardError, match="lacks"):
+        scorecard.load_published(bad)
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "quadmodel", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_cli_scorecard_json_has_the_required_fields():
+    out = run_cli("scorecard", "--json")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    required = {"id", "source", "quantity", "published", "computed", "tolerance", "verdict",
+                "note"}
+    assert data and all(required <= set(d) for d in data)
+    assert {d["verdict"] for d in data} <= {"match", "deviates", "not computed"}
+
+
+def test_cli_export_writes_the_model_and_overrides_flow_downstream(tmp_path):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    assert run_cli("export", str(a)).returncode == 0
+    assert run_cli("export", str(b), "--set", "m=0.62", "--set", "If=-0.30").returncode == 0
+    da, db = json.loads(a.read_text()), json.loads(b.read_text())
+    for key in ("params", "A", "B", "C", "Phi", "Gamma", "H", "T", "states", "inputs",
+                "outputs"):
+        assert key in da
+    assert {"m", "If", "g"} <= set(da["params"])
+    assert db["params"]["m"] == 0.62 and db["params"]["If"] == -0.30
+    i = da["states"].index("v3")
+    assert db["B"][i][2] == pytest.approx(1 / 0.62)
+    assert db["A"][i][i] == pytest.approx(-0.30 / 0.62)
+    assert db["Gamma"] != da["Gamma"] and np.array(da["Phi"]).shape == (15, 15)
+
+
+@pytest.mark.parametrize("arg, message", [("mass=1", "unknown parameter"),
+                                          ("m=abc", "not a number"), ("m", "NAME=VALUE")])
+def test_cli_rejects_bad_overrides(tmp_path, arg, message):
+    out = run_cli("export", str(tmp_path / "x.json"), "--set", arg)
+    assert out.returncode == 2 and message in out.stderr
+    assert not (tmp_path / "x.json").exists()
