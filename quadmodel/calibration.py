@@ -19,7 +19,7 @@ from functools import lru_cache
 
 import control as ct
 import numpy as np
-from scipy.optimize import brentq, least_squares
+from scipy.optimize import brentq, least_squares, newton
 
 from quadmodel import forces, linear
 from quadmodel.parameters import Parameters
@@ -45,21 +45,26 @@ def v3_pole(m: float, inflow_per_mass: float, T: float) -> float:
     return float(np.exp(T * inflow_per_mass))
 
 
-def vertical_phase_margin(m: float, inflow_per_mass: float, T: float | None = None) -> float:
-    """Phase margin [deg] of ``F_z -> z`` under unity feedback (Fig. 8.8); ZOH if `T`."""
+def vertical_phase_margin(m: float, inflow_per_mass: float, T: float | None = None,
+                          sys: ct.StateSpace | None = None) -> float:
+    """Phase margin [deg] of ``F_z -> z`` under unity feedback (Fig. 8.8); ZOH if `T`.
+    `sys` may pass the channel already built with the same arguments."""
+    sys = sys if sys is not None else vertical_channel(m, inflow_per_mass, T)
     # The loop has one gain crossover near 1.5 rad/s; a coarse scan brackets it and
     # root finding refines it, so 2000 points lose no accuracy.
-    return linear.margins(vertical_channel(m, inflow_per_mass, T), points=2000).phase_margin
+    return linear.margins(sys, points=2000).phase_margin
 
 
-def vertical_lq_gains(m: float, inflow_per_mass: float, q: float, T: float) -> np.ndarray:
+def vertical_lq_gains(m: float, inflow_per_mass: float, q: float, T: float,
+                      sys: ct.StateSpace | None = None) -> np.ndarray:
     """``[K_z, K_v3]`` of ``dlqr`` on the discrete vertical channel, ``Q1 = diag(1, 0)``
     (the z error weight of eq. 11.54) and input weight `q` on ``F_z``.
 
     The reference states of eq. 11.40 are uncontrollable and do not change ``K_s``, so the
-    regulator on ``(z, v3)`` alone gives the z row of eq. 11.56.
+    regulator on ``(z, v3)`` alone gives the z row of eq. 11.56. `sys` may pass the
+    discrete channel already built with the same arguments.
     """
-    sys = vertical_channel(m, inflow_per_mass, T)
+    sys = sys if sys is not None else vertical_channel(m, inflow_per_mass, T)
     K, _, _ = ct.dlqr(sys.A, sys.B, np.diag([Q1E_Z, 0.0]), np.array([[q]]))
     return K.ravel()
 
@@ -84,8 +89,10 @@ class MassEstimate:
 
 def _residuals(theta: np.ndarray, T: float, margin_discrete: bool) -> np.ndarray:
     m, a, log_q = theta
-    K = vertical_lq_gains(m, a, float(np.exp(log_q)), T)
-    pm = vertical_phase_margin(m, a, T if margin_discrete else None)
+    sys = vertical_channel(m, a, T)
+    K = vertical_lq_gains(m, a, float(np.exp(log_q)), T, sys)
+    pm = (vertical_phase_margin(m, a, T, sys) if margin_discrete
+          else vertical_phase_margin(m, a, None))
     return np.array([(v3_pole(m, a, T) - V3_POLE[0]) / V3_POLE[1],
                      (pm - PHASE_MARGIN[0]) / PHASE_MARGIN[1],
                      (K[0] - K_Z[0]) / K_Z[1],
@@ -141,3 +148,27 @@ def infer_mass(T: float = 0.01, margin_discrete: bool = False) -> MassEstimate:
              "eq. 11.56 K_s[z,v3]")
     return MassEstimate(float(m), float(a), float(np.exp(log_q)),
                         dict(zip(names, map(float, r))), m_from)
+
+
+def feasible_masses(T: float = 0.01, margin_discrete: bool = True,
+                    masses: np.ndarray | None = None, n_inflow: int = 5) -> np.ndarray:
+    """Masses [kg] for which some ``I_f/m`` inside the v3-pole rounding and some ``q`` put
+    the margin and both z-row gains within their printed rounding: the uncertainty of `m`
+    that the report's numbers leave."""
+    masses = np.linspace(0.38, 0.43, 51) if masses is None else np.asarray(masses, float)
+    lo, hi = (np.log(V3_POLE[0] + s * V3_POLE[1]) / T for s in (-1.0, 1.0))
+    ok = []
+    for m in masses:
+        for a in np.linspace(lo, hi, n_inflow):
+            sys = vertical_channel(m, a, T)
+            # K_z = 1/sqrt(q) in continuous time; the secant search starts there.
+            q = newton(lambda q: vertical_lq_gains(m, a, q, T, sys)[0] - K_Z[0],
+                       x0=1.0 / K_Z[0] ** 2, x1=1.02 / K_Z[0] ** 2, tol=1e-12)
+            k_v3 = vertical_lq_gains(m, a, q, T, sys)[1]
+            pm = (vertical_phase_margin(m, a, T, sys) if margin_discrete
+                  else vertical_phase_margin(m, a, None))
+            if (abs(k_v3 - K_V3[0]) <= K_V3[1]
+                    and abs(pm - PHASE_MARGIN[0]) <= PHASE_MARGIN[1]):
+                ok.append(m)
+                break
+    return np.array(ok)

@@ -119,10 +119,28 @@ def ranks(sys: ct.StateSpace) -> tuple[int, int]:
 
 
 def frequency_response(sys: ct.LTI, omega: np.ndarray) -> np.ndarray:
-    """Complex SISO response at `omega` [rad/s], on the unit circle for discrete systems."""
+    """Complex SISO response at `omega` [rad/s], on the unit circle for discrete systems.
+
+    Evaluated directly, ``C (sI - A)^-1 B + D`` by batched solves for state-space models and
+    polynomial ratios for transfer functions, without converting between the two (ss -> tf
+    loses accuracy on this model's larger loops).
+    """
     omega = np.asarray(omega, dtype=float)
     s = np.exp(1j * omega * sys.dt) if ct.isdtime(sys, strict=True) else 1j * omega
-    return np.squeeze(sys(s))
+    if not sys.issiso():
+        raise ModelError("frequency_response needs a SISO system")
+    if isinstance(sys, ct.StateSpace):
+        A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
+        n = A.shape[0]
+        if n == 0:
+            return np.full(s.shape, D[0, 0], dtype=complex)
+        flat = s.ravel()
+        M = flat[:, None, None] * np.eye(n) - A
+        X = np.linalg.solve(M, np.broadcast_to(B, (flat.size, n, 1)))
+        H = (C @ X)[:, 0, 0] + D[0, 0]
+        return H.reshape(s.shape)
+    num, den = sys.num[0][0], sys.den[0][0]
+    return np.polyval(num, s) / np.polyval(den, s)
 
 
 @dataclass(frozen=True)
@@ -158,16 +176,19 @@ def margins(loop: ct.LTI, w_min: float = 1e-3, w_max: float | None = None,
                          "(a pole on the axis inside it?)")
     mag = np.abs(H)
 
+    def at(wk: float) -> complex:
+        return complex(frequency_response(loop, np.array([wk]))[0])
+
     def logmag(wk: float) -> float:
-        return float(np.log(np.abs(frequency_response(loop, np.array([wk])))))
+        return float(np.log(abs(at(wk))))
 
     def imag(wk: float) -> float:
-        return float(np.imag(frequency_response(loop, np.array([wk]))))
+        return at(wk).imag
 
     pm, w_gc = np.inf, np.nan
     for k in np.flatnonzero(np.diff(np.sign(np.log(mag))) != 0):
         wk = brentq(logmag, w[k], w[k + 1], xtol=1e-12)
-        phase = np.angle(frequency_response(loop, np.array([wk])), deg=True).item()
+        phase = float(np.angle(at(wk), deg=True))
         margin = (phase + 180.0) % 360.0
         margin = margin - 360.0 if margin > 180.0 else margin
         if abs(margin) < abs(pm):
@@ -177,7 +198,7 @@ def margins(loop: ct.LTI, w_min: float = 1e-3, w_max: float | None = None,
         if H.real[k] >= 0 and H.real[k + 1] >= 0:
             continue  # crossing of the positive real axis: not a phase crossover
         wk = brentq(imag, w[k], w[k + 1], xtol=1e-12)
-        re = np.real(frequency_response(loop, np.array([wk]))).item()
+        re = at(wk).real
         if re < 0 and 1.0 / abs(re) < gm:
             gm, w_pc = 1.0 / abs(re), wk
     return Margins(float(gm), float(pm), float(w_pc), float(w_gc))

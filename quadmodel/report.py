@@ -224,7 +224,8 @@ def execute_notebook(path: str | os.PathLike, timeout: int = 600) -> nbformat.No
             on_cell_start=on_cell_start,
         )
         try:
-            client.execute()
+            # cleanup_kc: shut the kernel down afterwards although we made the kernel manager
+            client.execute(cleanup_kc=True)
         except (CellExecutionError, CellTimeoutError, DeadKernelError, TimeoutError,
                 RuntimeError) as exc:
             index = current["index"]
@@ -282,13 +283,33 @@ def chapter_title(nb: nbformat.NotebookNode, chapter: Chapter) -> str:
 
 
 def strip_own_number(title: str, chapter: Chapter) -> str:
-    """"3 First principles" -> "First principles" for chapter 3 (LaTeX numbers chapters)."""
+    """Drop a chapter number typed in the heading, as LaTeX numbers the chapter itself.
+
+    "3 First principles", "3. First principles", "Chapter 3: First principles" become
+    "First principles" for chapter 3; "Appendix A: Thrust", "A. Thrust" and "Appendix: Thrust"
+    become "Thrust" for appendix A ("A model of ..." stays: a bare letter needs punctuation).
+    """
     if not chapter.label:
         return title
     label = re.escape(chapter.label)
-    pattern = rf"^(?:(?:chapter|appendix)\s+)?0*{label}\s*(?:[.:)\u2013\u2014-]\s*|\s+)(?=\S)"
-    stripped = re.sub(pattern, "", title, flags=re.IGNORECASE)
-    return stripped or title
+    sep = r"\s*[.:)\u2013\u2014-]\s*"
+    if chapter.kind == "numbered":
+        patterns = [rf"^(?:chapter\s+)?0*{label}(?:{sep}|\s+)"]
+    else:
+        patterns = [rf"^appendix\s+{label}(?:{sep}|\s+)", rf"^{label}{sep}", rf"^appendix{sep}"]
+    for pattern in patterns:
+        stripped = re.sub(pattern, "", title, count=1, flags=re.IGNORECASE)
+        if stripped != title and stripped.strip():
+            return stripped[:1].upper() + stripped[1:]
+    return title
+
+
+def strip_section_number(title: str, chapter: Chapter) -> str:
+    """"3.1 Equations of motion" -> "Equations of motion" in chapter 3 (LaTeX numbers it)."""
+    if not chapter.label:
+        return title
+    pattern = rf"^0*{re.escape(chapter.label)}(?:\.\d+)+\.?\s+(?=\S)"
+    return re.sub(pattern, "", title, count=1, flags=re.IGNORECASE)
 
 
 # --------------------------------------------------------------------------------------------
@@ -371,8 +392,13 @@ def _raw_latex(source: str) -> nbformat.NotebookNode:
     return nbformat.v4.new_raw_cell(source, metadata={"raw_mimetype": "text/latex"})
 
 
-def _demote_extra_top_headings(cells: list, title: str) -> list:
-    """Make the first ``#`` heading the chapter title; later ``#`` headings become sections."""
+def _book_headings(cells: list, title: str, chapter: Chapter) -> list:
+    """Headings of one notebook as the PDF needs them.
+
+    The first ``#`` heading becomes the chapter title (``title``), later ``#`` headings become
+    sections (a second chapter would take the next notebook's number), section numbers typed
+    by hand ("## 3.1 Frames") are dropped, and a notebook without a ``#`` heading gets one.
+    """
     seen_first = False
     out = []
     for cell in cells:
@@ -381,15 +407,16 @@ def _demote_extra_top_headings(cells: list, title: str) -> list:
             continue
         lines = cell.source.splitlines()
         changed = False
-        for i, level, _text in list(_headings(cell.source)):
-            if level != 1:
-                continue
-            if not seen_first:
+        for i, level, text in list(_headings(cell.source)):
+            if level == 1 and not seen_first:
                 seen_first = True
-                lines[i] = "# " + title
+                new = "# " + title
             else:
-                lines[i] = "#" + lines[i].lstrip()
-            changed = True
+                level = max(level, 2)
+                new = "#" * level + " " + strip_section_number(text, chapter)
+            if new != lines[i]:
+                lines[i] = new
+                changed = True
         if changed:
             cell = copy.deepcopy(cell)
             cell.source = "\n".join(lines)
@@ -419,7 +446,7 @@ def combine_notebooks(chapters: Sequence[tuple[Chapter, nbformat.NotebookNode]]
         elif chapter.kind == "appendix":
             book.cells.append(
                 _raw_latex(f"\\setcounter{{chapter}}{{{ord(chapter.label) - ord('A')}}}"))
-        book.cells.extend(_demote_extra_top_headings(nb.cells, title))
+        book.cells.extend(_book_headings(nb.cells, title, chapter))
     if chapters:
         book.metadata["kernelspec"] = chapters[0][1].metadata.get("kernelspec", {})
         book.metadata["language_info"] = chapters[0][1].metadata.get("language_info", {})
@@ -594,6 +621,7 @@ def build_report(notebooks_dir: str | os.PathLike, out_dir: str | os.PathLike, p
             "prev_title": titles[i - 1] if i > 0 else None,
             "next": executed[i + 1][0].stem + ".html" if i + 1 < len(executed) else None,
             "next_title": titles[i + 1] if i + 1 < len(executed) else None,
+            "eq_prefix": f"{chapter.label}." if chapter.label else "",
         }
         page = html_dir / f"{chapter.stem}.html"
         page.write_text(export_html(nb, chapter, title, nav, mathjax_url), encoding="utf-8")

@@ -45,11 +45,13 @@ def _quadmodel_report_setup():
         min_rows = pd.get_option("display.min_rows") or max_rows
         max_cols = pd.get_option("display.max_columns") or n_cols
         cells = _as_strings(df)
+        kinds = [df.iloc[:, j].dtype.kind for j in range(n_cols)]
         truncated = False
         if n_cols > max_cols:
             half = max(max_cols // 2, 1)
             dots = pd.DataFrame({"...": ["..."] * n_rows}, index=cells.index)
             cells = pd.concat([cells.iloc[:, :half], dots, cells.iloc[:, -half:]], axis=1)
+            kinds = kinds[:half] + ["O"] + kinds[-half:]
             truncated = True
         if n_rows > max_rows:
             half = max(min(min_rows, max_rows) // 2, 1)
@@ -60,22 +62,45 @@ def _quadmodel_report_setup():
             else:
                 cells = pd.concat([head, tail])
             truncated = True
-        body = cells.to_latex(escape=True, index=True)
-        note = f"\n\n{{\\footnotesize {n_rows} rows $\\times$ {n_cols} columns}}" if truncated else ""
-        return "\\begin{center}\\adjustbox{max width=\\linewidth}{%\n" + body + "}\\end{center}" + note
+        # numbers right-aligned as in the text and HTML reprs, the rest (and the index) left
+        align = "l" * cells.index.nlevels + "".join("r" if k in "iufc" else "l" for k in kinds)
+        body = cells.to_latex(escape=True, index=True, column_format=align)
+        note = f"\\\\[2pt]{{\\footnotesize {n_rows} rows $\\times$ {n_cols} columns}}\n" if truncated else ""
+        return ("\\begin{center}\\adjustbox{max width=\\linewidth}{%\n" + body + "}" + note
+                + "\\end{center}")
+
+    def _escape(text):
+        specials = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#",
+                    "_": r"\_", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}",
+                    "^": r"\textasciicircum{}"}
+        return "".join(specials.get(ch, ch) for ch in str(text))
 
     def _styler_latex(styler):
+        # A Styler keeps the author's cell formatting; its index labels, index names and caption
+        # are escaped here (string cells formatted by the author are not: use escape="latex").
         import copy
 
         styler = copy.deepcopy(styler)
-        styler.format_index(escape="latex", axis=0)
-        styler.format_index(escape="latex", axis=1)
+        caption = styler.caption
+        styler.caption = None  # a caption would make a floating table environment
+        for axis in (0, 1):
+            styler.format_index(escape="latex", axis=axis)
+            if hasattr(styler, "format_index_names"):  # pandas >= 3.0
+                styler.format_index_names(escape="latex", axis=axis)
         body = styler.to_latex(hrules=True)
-        return "\\begin{center}\\adjustbox{max width=\\linewidth}{%\n" + body + "}\\end{center}"
+        if isinstance(caption, (tuple, list)):
+            caption = caption[0]
+        note = f"\\\\[2pt]{{\\footnotesize {_escape(caption)}}}\n" if caption else ""
+        return ("\\begin{center}\\adjustbox{max width=\\linewidth}{%\n" + body + "}" + note
+                + "\\end{center}")
 
     latex = ip.display_formatter.formatters["text/latex"]
-    latex.for_type_by_name("pandas.core.frame", "DataFrame", _dataframe_latex)
-    latex.for_type_by_name("pandas.io.formats.style", "Styler", _styler_latex)
+    # by name, so pandas is only imported if a notebook uses it; pandas 3 reports the public
+    # module ("pandas"), older versions the defining one
+    for module in ("pandas", "pandas.core.frame"):
+        latex.for_type_by_name(module, "DataFrame", _dataframe_latex)
+    for module in ("pandas.io.formats.style", "pandas"):
+        latex.for_type_by_name(module, "Styler", _styler_latex)
 
 
 _quadmodel_report_setup()
