@@ -230,12 +230,13 @@ def execute_notebook(path: str | os.PathLike, timeout: int = 600) -> nbformat.No
                 RuntimeError) as exc:
             index = current["index"]
             source = nb.cells[index].source if index is not None else ""
-            if isinstance(exc, (CellTimeoutError, TimeoutError)):
-                reason = f"timed out (limit {timeout} s per cell): {exc}"
+            if index is not None and isinstance(exc, (CellTimeoutError, TimeoutError)):
+                reason = f"timed out (limit {timeout} s per cell, --timeout): {exc}"
             elif isinstance(exc, DeadKernelError):
                 reason = f"the kernel died: {exc}"
             else:
                 reason = str(exc)
+            reason = re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", reason)  # traceback colours
             raise NotebookExecutionError(path, index, len(nb.cells), source, reason) from exc
     # Deterministic metadata: the kernelspec of the source notebook stays as the author set it.
     return nb
@@ -351,6 +352,40 @@ def _tag_remover_config():
     return c
 
 
+_MD_IMAGE = re.compile(r"(!\[[^\]]*\]\(\s*<?)([^)\s>]+)(>?(?:\s+[\"'][^)]*[\"'])?\s*\))")
+_HTML_IMAGE = re.compile(r"(<img\b[^>]*?\ssrc=[\"'])([^\"']+)([\"'])", re.I)
+
+
+def embed_markdown_images(nb: nbformat.NotebookNode, folder: Path, root: Path) -> None:
+    """Inline local images of markdown cells as data: URLs (in place, on a copy).
+
+    nbconvert's ``embed_images`` only embeds files below the notebook's own folder, but the
+    notebooks show figures from ``../figures/``; files anywhere under ``root`` are embedded.
+    """
+    import base64
+    import mimetypes
+    from urllib.parse import unquote
+
+    root = root.resolve()
+
+    def data_url(src: str) -> str | None:
+        if re.match(r"^[a-z][a-z0-9+.-]*:", src, re.I) or src.startswith(("/", "#")):
+            return None  # http:, data:, attachment:, absolute paths and anchors stay
+        path = (folder / unquote(src)).resolve()
+        if not path.is_file() or root not in path.parents:
+            return None
+        mime = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
+        return f"data:{mime};base64," + base64.b64encode(path.read_bytes()).decode("ascii")
+
+    def swap(m: re.Match) -> str:
+        url = data_url(m.group(2))
+        return m.group(0) if url is None else m.group(1) + url + m.group(3)
+
+    for cell in nb.cells:
+        if cell.cell_type == "markdown":
+            cell.source = _HTML_IMAGE.sub(swap, _MD_IMAGE.sub(swap, cell.source))
+
+
 def export_html(nb: nbformat.NotebookNode, chapter: Chapter, title: str, nav: dict,
                 mathjax_url: str) -> str:
     """One self-contained HTML page (figures embedded) with a local MathJax URL."""
@@ -366,6 +401,7 @@ def export_html(nb: nbformat.NotebookNode, chapter: Chapter, title: str, nav: di
         exclude_anchor_links=False,
     )
     nb = copy.deepcopy(nb)
+    embed_markdown_images(nb, chapter.path.parent, chapter.path.parent.parent)
     nb.metadata["title"] = f"{chapter.caption + ': ' if chapter.caption else ''}{title}"
     resources = {
         "metadata": {"name": chapter.stem, "path": str(chapter.path.parent)},
@@ -592,7 +628,7 @@ def build_report(notebooks_dir: str | os.PathLike, out_dir: str | os.PathLike, p
     t_start = time.perf_counter()
     times: dict[str, float] = {}
     width = max(len(p.name) for p in paths)
-    log(f"Executing {len(paths)} notebooks from {notebooks_dir}")
+    log(f"Executing {len(paths)} notebook{'s' if len(paths) != 1 else ''} from {notebooks_dir}")
     executed: list[tuple[Chapter, nbformat.NotebookNode]] = []
     exec_dir = out_dir / "executed"
     exec_dir.mkdir(parents=True, exist_ok=True)
