@@ -1,0 +1,87 @@
+# quadmodel: environment, tests and the executable report (GNU make).
+#
+#   make venv      .venv with the project installed editable (+ notebooks, dev extras)
+#   make sysdeps   Debian packages the report needs (TeX, pandoc, fonts, MathJax)
+#   make report    execute every notebook, build/html/ + build/quadmodel-report.pdf
+#   make test      the test suite (needs no TeX)
+#   make lab       JupyterLab on notebooks/ with the project's kernel
+
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.stamp
+# extra arguments, e.g.  make report REPORT_ARGS=--no-pdf   make test PYTEST_ARGS='-k report'
+REPORT_ARGS ?=
+PYTEST_ARGS ?=
+
+# Debian packages of the report (LaTeX route; see quadmodel/report.py):
+#   xelatex + fonts, pandoc (markdown -> LaTeX), DejaVu (Greek, italics, DejaVu Math),
+#   MathJax 2 for the offline HTML pages.
+APT_PACKAGES := texlive-xetex texlive-fonts-recommended texlive-plain-generic pandoc \
+                fonts-dejavu-core fonts-dejavu-extra libjs-mathjax
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+.DEFAULT_GOAL := help
+.PHONY: help venv sysdeps report test lab clean
+
+help:
+	@echo "quadmodel make targets:"
+	@echo "  make venv      create $(VENV) (with $(PYTHON)) and install the project: pip install -e '.[notebooks,dev]'"
+	@echo "  make sysdeps   install the missing Debian packages for the report:"
+	@echo "                 $(APT_PACKAGES)"
+	@echo "  make report    venv + sysdeps, then execute all notebooks and write build/html/index.html"
+	@echo "                 and build/quadmodel-report.pdf   (REPORT_ARGS=--no-pdf for HTML only)"
+	@echo "  make test      venv, then run the tests with pytest (no TeX needed; PYTEST_ARGS=...)"
+	@echo "  make lab       venv, register the 'Python (quadmodel)' kernel, start JupyterLab on notebooks/"
+	@echo "  make clean     remove build/ and the generated figures (keeps $(VENV))"
+
+venv: $(STAMP)
+
+# Re-installs only when pyproject.toml is newer than the stamp.
+$(STAMP): pyproject.toml
+	@if [ ! -x $(PY) ]; then \
+	  echo "Creating $(VENV) with $(PYTHON)"; \
+	  $(PYTHON) -m venv $(VENV) || { rm -rf $(VENV); \
+	    echo "error: '$(PYTHON) -m venv' failed; on Debian/Ubuntu: apt-get install python3-venv" >&2; \
+	    exit 1; }; \
+	fi
+	$(PY) -m pip install --disable-pip-version-check -e '.[notebooks,dev]'
+	@touch $@
+
+sysdeps:
+	@if ! command -v dpkg-query >/dev/null 2>&1; then \
+	  echo "sysdeps: not a Debian system; install the equivalents of: $(APT_PACKAGES)"; \
+	  exit 0; \
+	fi; \
+	missing=""; \
+	for p in $(APT_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" \
+	    || missing="$$missing $$p"; \
+	done; \
+	if [ -z "$$missing" ]; then \
+	  echo "sysdeps: all report packages are installed"; \
+	else \
+	  echo "sysdeps: installing$$missing"; \
+	  $(SUDO) apt-get update -q \
+	  && $(SUDO) env DEBIAN_FRONTEND=noninteractive \
+	     apt-get install -y -q --no-install-recommends $$missing; \
+	fi
+
+report: venv sysdeps
+	$(PY) -m quadmodel report --notebooks notebooks --out build $(REPORT_ARGS)
+
+test: venv
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+lab: venv
+	$(PY) -m ipykernel install --sys-prefix --name quadmodel --display-name "Python (quadmodel)"
+	$(VENV)/bin/jupyter lab notebooks/
+
+# Generated figures are the files .gitignore ignores in figures/ (tracked files stay).
+clean:
+	rm -rf build
+	@if git rev-parse --is-inside-work-tree >/dev/null 2>&1; then \
+	  git clean -f -q -X -- figures/; \
+	else \
+	  rm -f figures/*.png figures/*.pdf figures/*.svg; \
+	fi
