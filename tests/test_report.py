@@ -1,0 +1,325 @@
+"""Report build (quadmodel.report): ordering, execution, offline HTML, PDF.
+
+Uses small throw-away notebooks in pytest's tmp_path.  One HTML-only build is shared by most
+tests (a few kernel start-ups in total); the PDF test runs only where xelatex is installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat")
+pytest.importorskip("nbclient")
+pytest.importorskip("nbconvert")
+pytest.importorskip("ipykernel")
+
+from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook  # noqa: E402
+
+from quadmodel import report  # noqa: E402
+
+HAVE_XELATEX = all(shutil.which(t) for t in ("xelatex", "xdvipdfmx", "pandoc"))
+REAL_MATHJAX = report.MATHJAX_DIR / "MathJax.js"
+
+
+def write_nb(path: Path, cells) -> Path:
+    nb = new_notebook()
+    nb.cells = cells
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
+                                 "language": "python"}
+    nbformat.write(nb, path)
+    return path
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+MATH_MD = (
+    "# 3 Kinematics\n\nRoll φ, pitch θ, and $\\psi$ inline.\n\n"
+    "$$\n\\begin{aligned}\n\\dot{x} &= A x + B u \\\\\n y &= C x\n\\end{aligned}\n$$\n\n"
+    "## 3.1 Frames\n\n![roll](../figures/t03-roll.png)\n"
+)
+
+
+@pytest.fixture(scope="session")
+def fake_mathjax(tmp_path_factory) -> Path:
+    """A stand-in for Debian's libjs-mathjax with the layout the build copies."""
+    root = tmp_path_factory.mktemp("mathjax-src")
+    for rel in report.MATHJAX_SUBSET:
+        target = root / rel
+        if rel.endswith(".js"):
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text("/* fake */\n")
+        else:
+            target.mkdir(parents=True, exist_ok=True)
+            (target / "placeholder.js").write_text("/* fake */\n")
+    (root / "unpacked").mkdir()
+    (root / "unpacked" / "MathJax.js").write_text("/* not copied */\n")
+    return root
+
+
+@pytest.fixture(scope="session")
+def project(tmp_path_factory, fake_mathjax):
+    """notebooks/ with three chapters and a draft, built to HTML only (no TeX needed)."""
+    root = tmp_path_factory.mktemp("project")
+    nbs = root / "notebooks"
+    nbs.mkdir()
+    (root / "figures").mkdir()
+    write_nb(nbs / "10-ten.ipynb", [
+        new_markdown_cell("# Ten\n\nText with $\\omega_n$."),
+        new_code_cell("import os, sys\nprint(os.environ.get('MPLBACKEND'))\n"
+                      "print(os.path.realpath(sys.executable))\nprint(os.getcwd())"),
+    ])
+    write_nb(nbs / "03-three.ipynb", [
+        new_code_cell(
+            "import matplotlib.pyplot as plt\nfig, ax = plt.subplots()\nax.plot([0, 1], [1, 0])\n"
+            "fig.savefig('../figures/t03-roll.png', dpi=50)\nplt.show()"),
+        new_markdown_cell(MATH_MD),
+        new_code_cell("import pandas as pd\n"
+                      "pd.DataFrame({'k_T': [1.5, 2.0], 'omega_max': [800, 900]})"),
+    ])
+    write_nb(nbs / "A-appendix.ipynb", [
+        new_markdown_cell("# Appendix A: Data\n\nSee $\\alpha$."),
+        new_code_cell("print('appendix ran')"),
+    ])
+    write_nb(nbs / "_draft.ipynb", [new_code_cell("raise RuntimeError('drafts are not built')")])
+    before = {p.name: digest(p) for p in nbs.glob("*.ipynb")}
+    lines: list[str] = []
+    result = report.build_report(nbs, root / "build", pdf=False, timeout=120,
+                                 mathjax_dir=fake_mathjax, log=lines.append)
+    return {"root": root, "notebooks": nbs, "result": result, "log": lines, "before": before}
+
+
+def executed(project, name):
+    return nbformat.read(project["root"] / "build" / "executed" / name, as_version=4)
+
+
+def outputs_text(nb, cell_index):
+    return "".join(o.get("text", "") for o in nb.cells[cell_index].outputs)
+
+
+# ------------------------------------------------------------------------------ ordering
+
+
+def test_chapter_order_numeric_then_appendices():
+    names = ["A-appendix.ipynb", "16-conclusion.ipynb", "05-nonlinearities.ipynb",
+             "B-data.ipynb", "notes.ipynb", "03-first-principles.ipynb", "10-control.ipynb"]
+    ordered = sorted(names, key=report.chapter_sort_key)
+    assert ordered == ["03-first-principles.ipynb", "05-nonlinearities.ipynb",
+                       "10-control.ipynb", "16-conclusion.ipynb", "A-appendix.ipynb",
+                       "B-data.ipynb", "notes.ipynb"]
+
+
+def test_find_notebooks_skips_drafts_and_orders(project):
+    found = [p.name for p in report.find_notebooks(project["notebooks"])]
+    assert found == ["03-three.ipynb", "10-ten.ipynb", "A-appendix.ipynb"]
+
+
+def test_heading_numbers_are_not_printed_twice():
+    ch3 = report.chapter_of("03-first-principles.ipynb")
+    app = report.chapter_of("A-appendix.ipynb")
+    assert report.strip_own_number("3 First principles", ch3) == "First principles"
+    assert report.strip_own_number("Chapter 3: First principles", ch3) == "First principles"
+    assert report.strip_own_number("3D geometry", ch3) == "3D geometry"
+    assert report.strip_own_number("Appendix A: Thrust", app) == "Thrust"
+    assert report.strip_own_number("A model of thrust", app) == "A model of thrust"
+    assert report.strip_section_number("3.1 Frames", ch3) == "Frames"
+    assert report.strip_section_number("31 Frames", ch3) == "31 Frames"
+
+
+def test_combined_book_numbers_chapters_like_the_files():
+    ch3 = report.chapter_of("03-x.ipynb")
+    ch_a = report.chapter_of("A-y.ipynb")
+    nb3, nb_a = new_notebook(), new_notebook()
+    nb3.cells = [new_markdown_cell("# 3 Kinematics\n\n## 3.1 Frames\n\n# Second top heading")]
+    nb_a.cells = [new_code_cell("x = 1")]  # no heading: gets one from the file name
+    book = report.combine_notebooks([(ch3, nb3), (ch_a, nb_a)])
+    raw = [c.source for c in book.cells if c.cell_type == "raw"]
+    assert raw == ["\\setcounter{chapter}{2}", "\\appendix", "\\setcounter{chapter}{0}"]
+    md = [c.source for c in book.cells if c.cell_type == "markdown"]
+    assert md[0] == "# Kinematics\n\n## Frames\n\n## Second top heading"
+    assert md[1] == "# Y"
+    assert nb3.cells[0].source.startswith("# 3 Kinematics")  # inputs untouched
+
+
+# ------------------------------------------------------------------------------ execution
+
+
+def test_sources_unchanged_and_drafts_not_run(project):
+    after = {p.name: digest(p) for p in project["notebooks"].glob("*.ipynb")}
+    assert after == project["before"]
+    assert not (project["root"] / "build" / "executed" / "_draft.ipynb").exists()
+
+
+def test_times_printed_per_notebook(project):
+    log = "\n".join(project["log"])
+    for name in ("03-three.ipynb", "10-ten.ipynb", "A-appendix.ipynb", "total"):
+        assert re.search(rf"^  {re.escape(name)}\s+\d+\.\d s", log, re.M), log
+
+
+def test_kernel_environment(project):
+    nb = executed(project, "10-ten.ipynb")
+    backend, executable, cwd = outputs_text(nb, 1).splitlines()
+    assert backend == "Agg"
+    assert executable == os.path.realpath(sys.executable)  # the venv, not another python
+    assert Path(cwd) == project["notebooks"].resolve()
+    assert (project["root"] / "figures" / "t03-roll.png").is_file()
+
+
+def test_outputs_have_figures_tables_and_no_timing(project):
+    nb = executed(project, "03-three.ipynb")
+    for cell in nb.cells:
+        assert "execution" not in cell.metadata  # record_timing=False
+    assert any("image/png" in o.get("data", {}) for o in nb.cells[0].outputs), \
+        "MPLBACKEND=Agg must not stop inline figures"
+    data = nb.cells[2].outputs[0]["data"]
+    assert "<table" in data["text/html"]
+    assert r"k\_T" in data["text/latex"] and r"omega\_max" in data["text/latex"]
+    assert "tabular" in data["text/latex"]
+
+
+def test_execution_is_deterministic(project):
+    again = report.execute_notebook(project["notebooks"] / "03-three.ipynb", timeout=120)
+    first = executed(project, "03-three.ipynb")
+    assert nbformat.writes(again) == nbformat.writes(first)
+
+
+def test_failing_cell_names_notebook_and_cell(tmp_path):
+    path = write_nb(tmp_path / "07-broken.ipynb", [
+        new_code_cell("x = 1"),
+        new_code_cell("raise ValueError('boom-marker')"),
+        new_code_cell("y = 2"),
+    ])
+    before = digest(path)
+    with pytest.raises(report.NotebookExecutionError) as info:
+        report.execute_notebook(path, timeout=60)
+    msg = str(info.value)
+    assert "07-broken.ipynb" in msg
+    assert "cell 2 of 3" in msg
+    assert "boom-marker" in msg
+    assert digest(path) == before
+
+
+def test_main_without_xelatex_fails_fast(tmp_path, monkeypatch, capsys):
+    nbs = tmp_path / "notebooks"
+    nbs.mkdir()
+    write_nb(nbs / "03-x.ipynb", [new_code_cell("raise SystemExit('must not be executed')")])
+    real_which = shutil.which
+    monkeypatch.setattr(report.shutil, "which",
+                        lambda name, *a, **k: None if name == "xelatex" else real_which(name))
+    args = argparse.Namespace(notebooks=str(nbs), out=str(tmp_path / "build"), timeout=60,
+                              no_pdf=False)
+    assert report.main(args) != 0
+    err = capsys.readouterr().err
+    assert "xelatex" in err and "make report" in err
+    assert not (tmp_path / "build" / "executed").exists()  # failed before running anything
+
+
+# ------------------------------------------------------------------------------ HTML
+
+
+def test_index_lists_chapters_in_order_with_headings(project):
+    index = project["result"].index
+    text = index.read_text(encoding="utf-8")
+    assert report.TITLE in text
+    hrefs = re.findall(r'<a href="([^"]+\.html)">([^<]*)</a>', text)
+    assert hrefs == [("03-three.html", "Kinematics"), ("10-ten.html", "Ten"),
+                     ("A-appendix.html", "Data")]
+    for href, _ in hrefs:
+        assert (index.parent / href).is_file()
+    assert report.PDF_NAME not in text  # pdf=False: no link to a PDF that does not exist
+
+
+def test_html_uses_local_mathjax_only(project):
+    html_dir = project["result"].html_dir
+    for page in [project["result"].index, *project["result"].pages]:
+        text = page.read_text(encoding="utf-8")
+        srcs = re.findall(r'<script[^>]*\ssrc="([^"]+)"', text)
+        assert srcs, page
+        for src in srcs:
+            assert not re.match(r"(https?:)?//", src), f"{page.name} loads {src}"
+        no_data = re.sub(r"data:[a-z/+]+;base64,[A-Za-z0-9+/=]+", "", text)
+        assert "cdn" not in no_data.lower()
+        assert not re.search(r"https?://[^\s\"']*mathjax", no_data, re.I)
+        mathjax = [s for s in srcs if "MathJax.js" in s]
+        assert mathjax == ["mathjax/MathJax.js?config=TeX-AMS_CHTML-full,Safe"]
+    assert (html_dir / "mathjax" / "MathJax.js").is_file()
+    assert (html_dir / "mathjax" / "config" / "TeX-AMS_CHTML-full.js").is_file()
+    assert not (html_dir / "mathjax" / "unpacked").exists()  # only the subset is copied
+
+
+def test_html_page_has_math_code_and_embedded_images(project):
+    page = project["result"].html_dir / "03-three.html"
+    text = page.read_text(encoding="utf-8")
+    assert "\\begin{aligned}" in text  # left for MathJax to typeset
+    assert "savefig" in text and "t03-roll.png" in text  # code cells are shown
+    imgs = re.findall(r'<img[^>]*\ssrc="([^"]+)"', text)
+    assert len(imgs) >= 2  # the inline output and the markdown image
+    assert all(src.startswith("data:image/png;base64,") for src in imgs), imgs
+    assert 'href="10-ten.html"' in text  # next-chapter link
+    assert '"3." + n' in text  # equation numbers (3.1), (3.2) as in the PDF
+
+
+@pytest.mark.skipif(not REAL_MATHJAX.is_file(), reason="Debian libjs-mathjax not installed")
+def test_mathjax_subset_has_what_the_pages_load(tmp_path):
+    dest = report.copy_mathjax(tmp_path / "mathjax", report.MATHJAX_DIR)
+    # files MathJax 2.7 CommonHTML fetched when rendering the report's pages in Chromium
+    for rel in ["MathJax.js", "config/TeX-AMS_CHTML-full.js", "config/Safe.js",
+                "extensions/Safe.js", "extensions/TeX/boldsymbol.js",
+                "jax/element/mml/optable/GreekAndCoptic.js",
+                "jax/output/CommonHTML/autoload/multiline.js",
+                "jax/output/CommonHTML/fonts/TeX/fontdata.js",
+                "jax/output/CommonHTML/fonts/TeX/Math-BoldItalic.js",
+                "fonts/HTML-CSS/TeX/woff/MathJax_Main-Regular.woff",
+                "fonts/HTML-CSS/TeX/woff/MathJax_Math-Italic.woff"]:
+        assert (dest / rel).is_file(), rel
+    size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
+    assert size < 5e6
+
+
+# ------------------------------------------------------------------------------ PDF
+
+
+def test_index_links_the_pdf_when_built(tmp_path):
+    entries = [{"href": "03-x.html", "caption": "Chapter 3", "title": "X", "notebook": "03-x"}]
+    text = report._render_index(entries, f"../{report.PDF_NAME}", "mathjax/MathJax.js", "")
+    assert f'href="../{report.PDF_NAME}"' in text
+
+
+@pytest.mark.skipif(not HAVE_XELATEX, reason="xelatex/pandoc not installed (make sysdeps)")
+def test_pdf_has_toc_chapters_and_typeset_math(project, tmp_path):
+    # the PDF step of build_report, on the notebooks the shared build executed
+    chapters = [(report.chapter_of(p), executed(project, p.name))
+                for p in report.find_notebooks(project["notebooks"])]
+    extra = new_code_cell("x = 'a deliberately long line ' * 8  # " + "wrap " * 20)
+    chapters[0][1].cells.append(extra)
+    book = report.combine_notebooks(chapters)
+    tex_path = report.export_latex(book, project["notebooks"], tmp_path / "latex", "today")
+    pdf = report.run_xelatex(tex_path, texinputs=[project["notebooks"]])
+    assert pdf.read_bytes().startswith(b"%PDF")
+    tex = tex_path.read_text(encoding="utf-8")
+    assert "\\tableofcontents" in tex and "a4paper" in tex
+    assert "\\chapter{Kinematics}" in tex and "\\chapter{Data}" in tex
+    assert "\\begin{aligned}" in tex
+    assert r"k\_T" in tex and "\\begin{tabular}" in tex  # DataFrame as a table, escaped
+    if shutil.which("pdftotext"):
+        text = subprocess.run(["pdftotext", "-layout", str(pdf), "-"], capture_output=True,
+                              text=True, check=True).stdout
+        assert "Contents" in text
+        assert re.search(r"3\s+Kinematics", text) and re.search(r"10\s+Ten", text)
+        assert re.search(r"A\s+Data", text) and "Appendix A" in text
+        assert "φ" in text and "θ" in text  # Unicode Greek kept (DejaVu fonts)
+        assert "$" not in text and "\\begin" not in text  # math typeset, not raw
+        assert "3.1 3.1" not in text and re.search(r"3\.1\s+Frames", text)
+    if shutil.which("pdfinfo"):
+        info = subprocess.run(["pdfinfo", str(pdf)], capture_output=True, text=True).stdout
+        assert "(A4)" in info
