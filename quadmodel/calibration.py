@@ -122,7 +122,7 @@ def mass_from_hover_slope(p: Parameters | None = None) -> np.ndarray:
     table = forces.load_table_a2()
     out = []
     for slope in (table["force_N"] / table["step"]).to_numpy():
-        # thrust_slope is negative and has a minimum magnitude; take the root above it.
+        # |thrust_slope| peaks near S = 10; the hover root lies above that peak.
         stick = brentq(lambda S: -forces.thrust_slope(S, p) - slope, 10.0, 100.0)
         out.append(forces.thrust(stick, p) / p.g)
     return np.array(out)
