@@ -13,6 +13,8 @@ STAMP  := $(VENV)/.stamp
 # extra arguments, e.g.  make report REPORT_ARGS=--no-pdf   make test PYTEST_ARGS='-k report'
 REPORT_ARGS ?=
 PYTEST_ARGS ?=
+# JupyterLab refuses to run as root without --allow-root (containers, CI machines)
+LAB_ARGS ?= $(if $(filter 0,$(shell id -u)),--allow-root)
 
 # Debian packages of the report (LaTeX route; see quadmodel/report.py):
 #   xelatex + fonts, pandoc (markdown -> LaTeX), DejaVu (Greek, italics, DejaVu Math),
@@ -33,6 +35,7 @@ help:
 	@echo "                 and build/quadmodel-report.pdf   (REPORT_ARGS=--no-pdf for HTML only)"
 	@echo "  make test      venv, then run the tests with pytest (no TeX needed; PYTEST_ARGS=...)"
 	@echo "  make lab       venv, register the 'Python (quadmodel)' kernel, start JupyterLab on notebooks/"
+	@echo "                 (LAB_ARGS='--no-browser --port 8889' ...)"
 	@echo "  make clean     remove build/ and the generated figures (keeps $(VENV))"
 
 venv: $(STAMP)
@@ -75,7 +78,7 @@ test: venv
 
 lab: venv
 	$(PY) -m ipykernel install --sys-prefix --name quadmodel --display-name "Python (quadmodel)"
-	$(VENV)/bin/jupyter lab notebooks/
+	$(VENV)/bin/jupyter lab notebooks/ $(LAB_ARGS)
 
 # Generated figures are the files .gitignore ignores in figures/ (tracked files stay).
 clean:
