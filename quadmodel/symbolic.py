@@ -67,7 +67,8 @@ def eC_b() -> sp.Matrix:
     return bC_e().T
 
 
-def bH_e() -> sp.Matrix:
+@lru_cache(maxsize=None)
+def bH_e() -> sp.ImmutableMatrix:
     """Euler rates to body rates, ``b_omega = bH_e(Theta) Theta_dot``, built as eq. 3.7 does.
 
     ``b_omega = [phi_d, 0, 0] + C_x(phi) ([0, theta_d, 0] + C_y(theta) [0, 0, psi_d])``;
@@ -76,12 +77,13 @@ def bH_e() -> sp.Matrix:
     rates = sp.Matrix([phi_d, theta_d, psi_d])
     b_omega = (sp.Matrix([phi_d, 0, 0])
                + C_x(phi) * (sp.Matrix([0, theta_d, 0]) + C_y(theta) * sp.Matrix([0, 0, psi_d])))
-    return sp.simplify(b_omega.jacobian(rates))
+    return sp.ImmutableMatrix(sp.simplify(b_omega.jacobian(rates)))
 
 
-def eH_b() -> sp.Matrix:
+@lru_cache(maxsize=None)
+def eH_b() -> sp.ImmutableMatrix:
     """Body rates to Euler rates, ``bH_e^-1``, eq. 3.8 (singular at theta = +-pi/2)."""
-    return sp.simplify(bH_e().inv())
+    return sp.ImmutableMatrix(sp.simplify(bH_e().inv()))
 
 
 # The matrices exactly as printed, for the checks in notebook 03 (c = cos, s = sin, t = tan).
