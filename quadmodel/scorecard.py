@@ -46,7 +46,7 @@ class Row:
     unit: str
     published: float | list[float]
     computed: float | list[float] | None
-    tolerance: float
+    tolerance: float | list[float]
     input_tolerance: float | list[float]
     verdict: str
     expected: str
@@ -154,6 +154,27 @@ def _if_in_model(p: Parameters) -> Computed:
     return Computed(calibration.infer_mass(p.T, margin_discrete=True).If)
 
 
+def _tf_rows(p: Parameters) -> tuple[np.ndarray, np.ndarray, Callable[[str], int]]:
+    sys = linear.continuous(p)
+    i = linear.STATE_NAMES.index
+    return sys.A, sys.B, i
+
+
+def _a_coefficients(p: Parameters) -> Computed:
+    A, _, i = _tf_rows(p)
+    return Computed([A[i(f"wd_{a}"), i(f"{s}_{a}")] for a in linear.AXES for s in ("w", "wd")])
+
+
+def _b_coefficients(p: Parameters) -> Computed:
+    _, B, i = _tf_rows(p)
+    return Computed([B[i(f"wd_{a}"), linear.INPUT_NAMES.index(f"S_{a}")] for a in linear.AXES])
+
+
+def _matrix_rows(p: Parameters) -> Computed:
+    A, B, _ = _tf_rows(p)
+    return Computed([A.shape[0], B.shape[0]])
+
+
 def _tf_poles_entry(axis: str) -> Callable[[Parameters], Computed]:
     def compute(p: Parameters) -> Computed:
         poles = _tf_poles(axis)(p)
@@ -210,6 +231,9 @@ COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
     "A.3-If": _inflow_coefficient,
     "table-A.2-force-change": _force_change,
     "A.3-If-in-model": _if_in_model,
+    "eq-7.23-coefficients": _a_coefficients,
+    "eq-7.24-coefficients": _b_coefficients,
+    "eq-7.23-rows": _matrix_rows,
     "table-8.1-phi": _tf_poles_entry("phi"),
     "table-8.1-theta": _tf_poles_entry("theta"),
     "table-8.1-psi": _tf_poles_entry("psi"),
@@ -224,22 +248,12 @@ COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
 }
 
 
-def _decimals_tolerance(published) -> np.ndarray:
-    """Half a unit in the last printed digit of each value ('1.000' -> 0.0005)."""
-    out = []
-    for v in np.atleast_1d(published):
-        text = repr(float(v))
-        digits = len(text.split(".")[1].rstrip("0")) if "." in text and "e" not in text else 0
-        out.append(0.5 * 10.0 ** -digits)
-    return np.array(out)
-
-
 def evaluate(entry: dict, p: Parameters) -> Row:
     """Compute one entry and give its verdict."""
     fn = COMPUTE.get(entry["id"])
     base = dict(id=entry["id"], source=entry["source"], quantity=entry["quantity"],
                 unit=entry["unit"], published=entry["published"],
-                tolerance=float(entry["tolerance"]), expected=entry["expected"],
+                tolerance=entry["tolerance"], expected=entry["expected"],
                 note=entry.get("note", ""))
     if fn is None:
         return Row(**base, computed=None, input_tolerance=0.0, verdict="not computed",
@@ -248,9 +262,10 @@ def evaluate(entry: dict, p: Parameters) -> Row:
     pub = np.atleast_1d(np.asarray(entry["published"], dtype=float))
     com = np.atleast_1d(np.asarray(result.value, dtype=complex))
     extra = np.broadcast_to(np.asarray(result.input_tolerance, dtype=float), com.shape)
-    tol = np.full(pub.shape, float(entry["tolerance"]))
-    if entry["id"] == "eq-11.30-poles":
-        tol = np.maximum(tol, _decimals_tolerance(pub))  # '1.000' is printed to 3 decimals
+    tol = np.asarray(entry["tolerance"], dtype=float)
+    if tol.ndim and tol.shape != pub.shape:
+        raise ScorecardError(f"{entry['id']}: {tol.size} tolerances for {pub.size} values")
+    tol = np.broadcast_to(tol, pub.shape)
     if pub.size != com.size:
         verdict, max_error = "deviates", None
     else:
@@ -260,6 +275,7 @@ def evaluate(entry: dict, p: Parameters) -> Row:
             rows, cols = linear_sum_assignment(cost)
             err = cost[rows, cols]
             extra = extra[cols]
+            tol = tol[rows]
         else:
             err = np.abs(pub - com)
         verdict = "match" if np.all(err <= tol + extra + 1e-12) else "deviates"

@@ -87,3 +87,20 @@ def test_cli_rejects_bad_overrides(tmp_path, arg, message):
     out = run_cli("export", str(tmp_path / "x.json"), "--set", arg)
     assert out.returncode == 2 and message in out.stderr
     assert not (tmp_path / "x.json").exists()
+
+
+def test_per_value_tolerances_are_applied_after_matching():
+    entry = {"id": "eq-11.30-poles", "source": "eq. 11.30", "quantity": "q", "unit": "-",
+             "kind": "set", "expected": "match", "published": [1.000, 0.9964],
+             "tolerance": [0.0005, 0.00005]}
+    fn = scorecard.COMPUTE["eq-11.30-poles"]
+    try:
+        scorecard.COMPUTE["eq-11.30-poles"] = lambda p: scorecard.Computed([0.9965, 0.9996])
+        assert scorecard.evaluate(entry, Parameters()).verdict == "match"
+        scorecard.COMPUTE["eq-11.30-poles"] = lambda p: scorecard.Computed([0.9966, 0.9990])
+        assert scorecard.evaluate(entry, Parameters()).verdict == "deviates"
+        entry["tolerance"] = [0.1, 0.1, 0.1]
+        with pytest.raises(scorecard.ScorecardError, match="3 tolerances for 2 values"):
+            scorecard.evaluate(entry, Parameters())
+    finally:
+        scorecard.COMPUTE["eq-11.30-poles"] = fn
