@@ -95,9 +95,10 @@ def test_per_value_tolerances_are_applied_after_matching():
              "tolerance": [0.0005, 0.00005]}
     fn = scorecard.COMPUTE["eq-11.30-poles"]
     try:
-        scorecard.COMPUTE["eq-11.30-poles"] = lambda p: scorecard.Computed([0.9965, 0.9996])
+        scorecard.COMPUTE["eq-11.30-poles"] = lambda p: scorecard.Computed([0.99642, 0.9996])
         assert scorecard.evaluate(entry, Parameters()).verdict == "match"
-        scorecard.COMPUTE["eq-11.30-poles"] = lambda p: scorecard.Computed([0.9966, 0.9990])
+        # 0.9965 is within 0.0005 of 0.9964 but not within that value's own 0.00005.
+        scorecard.COMPUTE["eq-11.30-poles"] = lambda p: scorecard.Computed([0.9965, 0.9996])
         assert scorecard.evaluate(entry, Parameters()).verdict == "deviates"
         entry["tolerance"] = [0.1, 0.1, 0.1]
         with pytest.raises(scorecard.ScorecardError, match="3 tolerances for 2 values"):
