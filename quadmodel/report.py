@@ -11,8 +11,8 @@ and writes
 * ``build/executed/<notebook>.ipynb`` - the executed notebooks (deterministic outputs, no
   timing metadata) and ``build/latex/`` - the LaTeX source and log of the PDF.
 
-PDF route.  Two routes were tried on this machine kind: nbconvert's LaTeX exporter + xelatex,
-and headless Chromium printing the HTML.  The LaTeX route is used because this is a math-heavy
+PDF route.  Both known offline routes work on this machine kind: nbconvert's LaTeX exporter +
+xelatex, and headless Chromium printing the HTML.  LaTeX is used because this is a math-heavy
 A4 report: TeX typesets the equations (``aligned``, ``\\tag``, numbered ``align``) natively
 instead of relying on MathJax having finished before the page is printed (it needs
 ``--virtual-time-budget`` and is timing dependent), page breaks avoid splitting equations,
@@ -20,6 +20,10 @@ the table of contents carries page numbers and PDF bookmarks, chapters keep the 
 chapter numbers and the fonts are embedded vector fonts.  Its traps are handled here:
 Unicode Greek needs DejaVu fonts (template), DataFrames need a LaTeX repr with escaped
 underscores (kernel start-up file), and the template must not be called ``report.tex.j2``.
+
+Execution trap: with ``MPLBACKEND=Agg`` in its environment ipykernel does not select the inline
+backend, so figures would silently be missing from the outputs; the kernel start-up file
+(``templates/kernel_startup.py``) switches pyplot to inline.
 """
 
 from __future__ import annotations
