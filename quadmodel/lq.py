@@ -1,0 +1,243 @@
+"""Chapter 11: discrete LQ design — Riccati value iteration (Algorithm 1), reference
+augmentation (eq. 11.38-11.53), observer poles (Algorithm 2), and recovering the unpublished
+input weight ``Q2`` from the printed gains (inverse LQ).
+
+Gains follow the report's sign convention ``u = -K x`` (eq. 11.3), inputs
+``[S_phi, S_theta, F_z, S_psi]`` and the state order of eq. 7.14.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+from scipy.optimize import least_squares
+
+from quadmodel import linear
+from quadmodel.parameters import Parameters
+
+#: eq. 11.53: the reference drives x, y, z and psi (rows are the outputs of eq. 7.25).
+H_R = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0],
+                [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]], dtype=float)
+#: eq. 11.54: weights of the output errors x, y, z, phi, theta, psi.
+Q1E = np.diag([7.0, 7.0, 1.0, 0.0, 0.0, 5.0])
+
+
+class DesignError(ValueError):
+    """Weights or systems an LQ design cannot use (wrong shapes, not PSD, not converging)."""
+
+
+@dataclass(frozen=True)
+class ValueIteration:
+    """Result of Algorithm 1: gain `K`, Riccati matrix `S`, iterations run, and whether the
+    printed stopping rule was met before `max_iter`."""
+
+    K: np.ndarray
+    S: np.ndarray
+    iterations: int
+    converged: bool
+
+
+def _check_weights(Phi, Gamma, Q1, Q2) -> tuple[np.ndarray, ...]:
+    Phi, Gamma, Q1, Q2 = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (Phi, Gamma, Q1, Q2))
+    n, k = Gamma.shape
+    if Phi.shape != (n, n) or Q1.shape != (n, n) or Q2.shape != (k, k):
+        raise DesignError(f"shapes do not fit: Phi {Phi.shape}, Gamma {Gamma.shape}, "
+                          f"Q1 {Q1.shape}, Q2 {Q2.shape}")
+    for name, M in (("Phi", Phi), ("Gamma", Gamma), ("Q1", Q1), ("Q2", Q2)):
+        if not np.all(np.isfinite(M)):
+            raise DesignError(f"{name} has non-finite entries")
+    for name, M in (("Q1", Q1), ("Q2", Q2)):
+        if not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh((M + M.T) / 2)) < -1e-12:
+            raise DesignError(f"{name} must be symmetric positive semi-definite")
+    if np.min(np.linalg.eigvalsh(Q2)) <= 0:
+        raise DesignError("Q2 must be positive definite (eq. 11.15 inverts Q2 + Gamma' S Gamma)")
+    return Phi, Gamma, Q1, Q2
+
+
+def value_iteration(Phi, Gamma, Q1, Q2, rtol: float = 1e-6, max_iter: int = 100_000
+                    ) -> ValueIteration:
+    """Algorithm 1 as printed: iterate eq. 11.18-11.19 from ``S = Q1`` until
+    ``|K - K_old| <= rtol |K|`` (matrix 2-norms, MATLAB's ``norm``)."""
+    Phi, Gamma, Q1, Q2 = _check_weights(Phi, Gamma, Q1, Q2)
+    S = Q1.copy()
+    K_old = np.zeros((Gamma.shape[1], Phi.shape[0]))
+    K = np.linalg.solve(Q2 + Gamma.T @ S @ Gamma, Gamma.T @ S @ Phi)
+    S = Q1 + Phi.T @ S @ Phi - K.T @ Gamma.T @ S @ Phi
+    iterations = 1
+    while np.linalg.norm(K - K_old, 2) > rtol * np.linalg.norm(K, 2):
+        if iterations >= max_iter:
+            return ValueIteration(K, S, iterations, False)
+        K_old = K
+        K = np.linalg.solve(Q2 + Gamma.T @ S @ Gamma, Gamma.T @ S @ Phi)
+        S = Q1 + Phi.T @ S @ Phi - K.T @ Gamma.T @ S @ Phi
+        iterations += 1
+    return ValueIteration(K, S, iterations, True)
+
+
+def reference_augmented(disc: ct.StateSpace, H_r: np.ndarray = H_R, Q1e: np.ndarray = Q1E
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``Phi, Gamma, H_e, Q1`` of the system augmented with a step reference model
+    ``x_r(k+1) = x_r(k)`` (eq. 11.40-11.48): ``e = [-H_s  H_r] x`` and
+    ``Q1 = H_e' Q1e H_e``."""
+    n, k = disc.B.shape
+    r = H_r.shape[1]
+    Phi = np.block([[disc.A, np.zeros((n, r))], [np.zeros((r, n)), np.eye(r)]])
+    Gamma = np.vstack([disc.B, np.zeros((r, k))])
+    H_e = np.hstack([-disc.C, H_r])
+    return Phi, Gamma, H_e, H_e.T @ Q1e @ H_e
+
+
+@dataclass(frozen=True)
+class ReferenceDesign:
+    """``u = -Ks x_s - Kr x_r`` (eq. 11.50) for the weights `Q1e`, `Q2`."""
+
+    Ks: np.ndarray
+    Kr: np.ndarray
+    Q1e: np.ndarray
+    Q2: np.ndarray
+    closed_loop_poles: np.ndarray
+
+
+def reference_design(disc: ct.StateSpace, Q2, Q1e: np.ndarray = Q1E,
+                     H_r: np.ndarray = H_R) -> ReferenceDesign:
+    """The DARE solution of the reference-augmented problem, obtained without a DARE solver
+    on the augmented system (its reference modes sit on the unit circle and are
+    uncontrollable, so the augmented pair is not stabilisable).
+
+    ``Ks`` is ``control.dlqr`` of the plant with ``Q1 = H_s' Q1e H_s``: the uncontrollable
+    reference states do not change it. ``Kr = (Q2 + G' S G)^-1 G' S_sr`` where the
+    plant-reference block ``S_sr`` of the Riccati matrix solves the Stein equation
+    ``S_sr = -H_s' Q1e H_r + (Phi - G Ks)' S_sr`` (eq. 11.19 restricted to that block,
+    with ``Phi_r = I``).
+    """
+    Q2 = np.atleast_2d(np.asarray(Q2, dtype=float))
+    A, B, C = disc.A, disc.B, disc.C
+    Ks, S, poles = ct.dlqr(A, B, C.T @ Q1e @ C, Q2)
+    Acl = A - B @ Ks
+    n, r = A.shape[0], H_r.shape[1]
+    rhs = -C.T @ Q1e @ H_r
+    # vec(X) - (I_r kron Acl') vec(X) = vec(rhs) for X = rhs + Acl' X.
+    M = np.eye(n * r) - np.kron(np.eye(r), Acl.T)
+    S_sr = np.linalg.solve(M, rhs.reshape(-1, order="F")).reshape((n, r), order="F")
+    Kr = np.linalg.solve(Q2 + B.T @ S @ B, B.T @ S_sr)
+    return ReferenceDesign(np.asarray(Ks), Kr, Q1e, Q2, np.asarray(poles))
+
+
+#: Printed gains, eq. 11.55-11.56, as (row input, state or reference index) -> value.
+def printed_Ks_entries(Ks_printed: np.ndarray) -> list[tuple[int, int, float]]:
+    """The non-zero entries of a printed ``Ks`` as ``(row, column, value)``."""
+    return [(i, j, float(Ks_printed[i, j])) for i, j in zip(*np.nonzero(Ks_printed))]
+
+
+def fit_input_weights(p: Parameters, Ks_printed: np.ndarray, Q1e: np.ndarray = Q1E,
+                      columns: dict[tuple[int, int], int] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse LQ: the diagonal ``Q2`` whose design reproduces the printed non-zero ``Ks``
+    entries best in relative least squares. Returns ``(Q2 diagonal, relative errors)``.
+
+    `columns` maps a printed ``(row, column)`` to the state column it belongs to, for rows
+    that the print misaligns (eq. 11.56's yaw row).
+    """
+    disc = linear.discrete(p)
+    entries = printed_Ks_entries(Ks_printed)
+    columns = columns or {}
+    targets = [(i, columns.get((i, j), j), v) for i, j, v in entries]
+
+    def residual(log_q: np.ndarray) -> np.ndarray:
+        Ks = reference_design(disc, np.diag(np.exp(log_q)), Q1e).Ks
+        return np.array([(Ks[i, j] - v) / v for i, j, v in targets])
+
+    sol = least_squares(residual, x0=np.log([1e-4, 1e-4, 0.05, 1e-4]), xtol=1e-14,
+                        ftol=1e-14)
+    return np.exp(sol.x), residual(sol.x)
+
+
+#: eq. 11.71: the hand-tuned integral gain (rows S_phi, S_theta, F_z, S_psi; columns the
+#: output errors x, y, z, phi, theta, psi), used with Q1i = 0 (ch. 11.5.1).
+KI = np.array([[0.0, -1.5, 0.0, 0.0, 0.0, 0.0],
+               [1.5, 0.0, 0.0, 0.0, 0.0, 0.0],
+               [0.0, 0.0, -2.0, 0.0, 0.0, 0.0],
+               [0.0, 0.0, 0.0, 0.0, 0.0, -0.6]])
+#: Algorithm 2: observer poles `P_SCALE` times faster than the fastest open-loop pole,
+#: spread by `POLE_SPACING` so that they are distinct.
+P_SCALE = 4.0
+POLE_SPACING = 0.001
+
+
+def observer_poles(disc: ct.StateSpace, p_scale: float = P_SCALE,
+                   spacing: float = POLE_SPACING) -> np.ndarray:
+    """Observer poles of Algorithm 2: ``pole_fastest / p_scale + spacing * k`` for
+    ``k = 1..n``, where ``pole_fastest`` is the smallest eigenvalue of ``Phi`` (eq. 11.31)."""
+    if p_scale <= 0:
+        raise DesignError(f"p_scale must be > 0, got {p_scale}")
+    eig = np.linalg.eigvals(disc.A)
+    fastest = float(np.min(np.abs(eig)))
+    poles = fastest / p_scale + spacing * np.arange(1, disc.A.shape[0] + 1)
+    if np.max(np.abs(poles)) >= 1:
+        raise DesignError("observer poles outside the unit circle: reduce the spacing")
+    return poles
+
+
+def observer_gain(disc: ct.StateSpace, poles: np.ndarray | None = None,
+                  method: str = "varga") -> np.ndarray:
+    """``L`` with ``eig(Phi - L H) = poles`` by pole placement on the dual system
+    (``L = place(Phi', H', poles)'``, Algorithm 2). `method` ``"varga"`` uses slycot's
+    SB01BD (``control.place_varga``), ``"yt"`` scipy's Yang-Tits (``control.place``).
+    With six outputs ``L`` is not unique: compare designs by ``eig(Phi - L H)``."""
+    poles = observer_poles(disc) if poles is None else np.asarray(poles, dtype=float)
+    if method == "varga":
+        import warnings
+        with warnings.catch_warnings():
+            # SB01BD flags large feedback norms (|L| ~ 2500 here is expected for poles
+            # four times faster than the plant); the placed poles are checked by the tests.
+            warnings.simplefilter("ignore")
+            L = ct.place_varga(disc.A.T, disc.C.T, poles).T
+    elif method == "yt":
+        import warnings
+        with warnings.catch_warnings():
+            # scipy's Yang-Tits warns that it stopped iterating; the poles are still placed
+            # (the tests check eig(Phi - L H)).
+            warnings.simplefilter("ignore")
+            L = ct.place(disc.A.T, disc.C.T, poles).T
+    else:
+        raise DesignError(f"method must be 'varga' or 'yt', got {method!r}")
+    return np.asarray(L)
+
+
+#: eq. 11.55-11.56 as printed (u = -K x; eq. 11.56's yaw row is misaligned: its 13.07 and
+#: 0.45 sit in the w_theta and wd_theta columns). Kept here for the inverse-LQ fit; the
+#: scorecard compares designs against data/published.toml.
+PRINTED_KS_MISALIGNED = {(3, 10): 11, (3, 13): 14}
+
+
+@dataclass(frozen=True)
+class Design:
+    """The LQ controller of ch. 11 for one parameter set: weights, gains and poles."""
+
+    Q1e: np.ndarray
+    Q2: np.ndarray
+    Ks: np.ndarray
+    Kr: np.ndarray
+    Ki: np.ndarray
+    L: np.ndarray
+    observer_poles: np.ndarray
+    regulator_poles: np.ndarray
+
+
+#: The input weights recovered from eq. 11.56 with the default parameters (notebook 11;
+#: `fit_input_weights`); a test checks that the fit still gives them.
+Q2_RECOVERED = np.array([0.0015069, 0.0015004, 0.055176, 0.00050284])
+
+
+def design(p: Parameters | None = None, Q2_diag=Q2_RECOVERED, Q1e: np.ndarray = Q1E,
+           p_scale: float = P_SCALE, Ki: np.ndarray = KI) -> Design:
+    """Gains of ch. 11 for parameters `p`: ``Ks, Kr`` (reference design), ``Ki`` (eq. 11.71)
+    and the observer ``L`` of Algorithm 2."""
+    disc = linear.discrete(p or Parameters())
+    Q2 = np.diag(np.asarray(Q2_diag, dtype=float))
+    ref = reference_design(disc, Q2, Q1e)
+    poles = observer_poles(disc, p_scale)
+    return Design(Q1e, Q2, ref.Ks, ref.Kr, np.asarray(Ki, dtype=float),
+                  observer_gain(disc, poles), poles, ref.closed_loop_poles)
