@@ -20,8 +20,6 @@ from quadmodel.parameters import Parameters
 #: eq. 11.53: the reference drives x, y, z and psi (rows are the outputs of eq. 7.25).
 H_R = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0],
                 [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]], dtype=float)
-#: eq. 11.54: weights of the output errors x, y, z, phi, theta, psi.
-Q1E = np.diag([7.0, 7.0, 1.0, 0.0, 0.0, 5.0])
 
 
 class DesignError(ValueError):
@@ -76,7 +74,7 @@ def value_iteration(Phi, Gamma, Q1, Q2, rtol: float = 1e-6, max_iter: int = 100_
     return ValueIteration(K, S, iterations, True)
 
 
-def reference_augmented(disc: ct.StateSpace, H_r: np.ndarray = H_R, Q1e: np.ndarray = Q1E
+def reference_augmented(disc: ct.StateSpace, Q1e: np.ndarray, H_r: np.ndarray = H_R
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``Phi, Gamma, H_e, Q1`` of the system augmented with a step reference model
     ``x_r(k+1) = x_r(k)`` (eq. 11.40-11.48): ``e = [-H_s  H_r] x`` and
@@ -100,8 +98,7 @@ class ReferenceDesign:
     closed_loop_poles: np.ndarray
 
 
-def reference_design(disc: ct.StateSpace, Q2, Q1e: np.ndarray = Q1E,
-                     H_r: np.ndarray = H_R) -> ReferenceDesign:
+def reference_design(disc: ct.StateSpace, Q2, Q1e: np.ndarray, H_r: np.ndarray = H_R) -> ReferenceDesign:
     """The DARE solution of the reference-augmented problem, obtained without a DARE solver
     on the augmented system (its reference modes sit on the unit circle and are
     uncontrollable, so the augmented pair is not stabilisable).
@@ -131,7 +128,7 @@ def printed_Ks_entries(Ks_printed: np.ndarray) -> list[tuple[int, int, float]]:
     return [(i, j, float(Ks_printed[i, j])) for i, j in zip(*np.nonzero(Ks_printed))]
 
 
-def fit_input_weights(p: Parameters, Ks_printed: np.ndarray, Q1e: np.ndarray = Q1E,
+def fit_input_weights(p: Parameters, Ks_printed: np.ndarray,
                       columns: dict[tuple[int, int], int] | None = None
                       ) -> tuple[np.ndarray, np.ndarray]:
     """Inverse LQ: the diagonal ``Q2`` whose design reproduces the printed non-zero ``Ks``
@@ -141,6 +138,7 @@ def fit_input_weights(p: Parameters, Ks_printed: np.ndarray, Q1e: np.ndarray = Q
     that the print misaligns (eq. 11.56's yaw row).
     """
     disc = linear.discrete(p)
+    Q1e = weights(p)[0]
     entries = printed_Ks_entries(Ks_printed)
     columns = columns or {}
     targets = [(i, columns.get((i, j), j), v) for i, j, v in entries]
@@ -154,19 +152,11 @@ def fit_input_weights(p: Parameters, Ks_printed: np.ndarray, Q1e: np.ndarray = Q
     return np.exp(sol.x), residual(sol.x)
 
 
-#: eq. 11.71: the hand-tuned integral gain (rows S_phi, S_theta, F_z, S_psi; columns the
-#: output errors x, y, z, phi, theta, psi), used with Q1i = 0 (ch. 11.5.1).
-KI = np.array([[0.0, -1.5, 0.0, 0.0, 0.0, 0.0],
-               [1.5, 0.0, 0.0, 0.0, 0.0, 0.0],
-               [0.0, 0.0, -2.0, 0.0, 0.0, 0.0],
-               [0.0, 0.0, 0.0, 0.0, 0.0, -0.6]])
-#: Algorithm 2: observer poles `P_SCALE` times faster than the fastest open-loop pole,
-#: spread by `POLE_SPACING` so that they are distinct.
-P_SCALE = 4.0
+#: Algorithm 2 spreads the observer poles by this much so that they are distinct.
 POLE_SPACING = 0.001
 
 
-def observer_poles(disc: ct.StateSpace, p_scale: float = P_SCALE,
+def observer_poles(disc: ct.StateSpace, p_scale: float = 4.0,
                    spacing: float = POLE_SPACING) -> np.ndarray:
     """Observer poles of Algorithm 2: ``pole_fastest / p_scale + spacing * k`` for
     ``k = 1..n``, where ``pole_fastest`` is the smallest eigenvalue of ``Phi`` (eq. 11.31)."""
@@ -226,18 +216,26 @@ class Design:
     regulator_poles: np.ndarray
 
 
-#: The input weights recovered from eq. 11.56 with the default parameters (notebook 11;
-#: `fit_input_weights`); a test checks that the fit still gives them.
-Q2_RECOVERED = np.array([0.0015069, 0.0015004, 0.055176, 0.00050284])
+def weights(p: Parameters) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``Q1e`` (6x6, eq. 11.54), ``Q2`` (4x4) and ``Ki`` (4x6, eq. 11.71) from `p`.
+
+    ``Ki``'s sign pattern is eq. 11.71's: an x error is corrected by pitch (negative x
+    acceleration for positive pitch, eq. 7.8), a y error by roll.
+    """
+    Q1e = np.diag([p.q1e_x, p.q1e_y, p.q1e_z, 0.0, 0.0, p.q1e_psi])
+    Q2 = np.diag([p.q2_phi, p.q2_theta, p.q2_z, p.q2_psi])
+    Ki = np.zeros((4, 6))
+    Ki[0, 1], Ki[1, 0], Ki[2, 2], Ki[3, 5] = -p.ki_xy, p.ki_xy, -p.ki_z, -p.ki_psi
+    return Q1e, Q2, Ki
 
 
-def design(p: Parameters | None = None, Q2_diag=Q2_RECOVERED, Q1e: np.ndarray = Q1E,
-           p_scale: float = P_SCALE, Ki: np.ndarray = KI) -> Design:
-    """Gains of ch. 11 for parameters `p`: ``Ks, Kr`` (reference design), ``Ki`` (eq. 11.71)
-    and the observer ``L`` of Algorithm 2."""
-    disc = linear.discrete(p or Parameters())
-    Q2 = np.diag(np.asarray(Q2_diag, dtype=float))
+def design(p: Parameters | None = None) -> Design:
+    """Gains of ch. 11 for parameters `p`: ``Ks, Kr`` (reference design with the weights in
+    `p`), ``Ki`` (eq. 11.71) and the observer ``L`` of Algorithm 2 (``p.p_scale``)."""
+    p = p or Parameters()
+    disc = linear.discrete(p)
+    Q1e, Q2, Ki = weights(p)
     ref = reference_design(disc, Q2, Q1e)
-    poles = observer_poles(disc, p_scale)
-    return Design(Q1e, Q2, ref.Ks, ref.Kr, np.asarray(Ki, dtype=float),
-                  observer_gain(disc, poles), poles, ref.closed_loop_poles)
+    poles = observer_poles(disc, p.p_scale)
+    return Design(Q1e, Q2, ref.Ks, ref.Kr, Ki, observer_gain(disc, poles), poles,
+                  ref.closed_loop_poles)

@@ -66,6 +66,28 @@ class Parameters:
     # Measurement noise, ch. 5.2: Gaussian, mean 0, variance 0.002 on positions and angles.
     vicon_variance: float = _p(0.002, "m^2 or rad^2", "ch. 5.2")
 
+    # LQ design of ch. 11. Q1e (eq. 11.54) weights the x, y, z, psi errors (phi, theta: 0).
+    q1e_x: float = _p(7.0, "1/m^2", "eq. 11.54")
+    q1e_y: float = _p(7.0, "1/m^2", "eq. 11.54")
+    q1e_z: float = _p(1.0, "1/m^2", "eq. 11.54")
+    q1e_psi: float = _p(5.0, "1/rad^2", "eq. 11.54")
+    # Q2 is not printed: recovered from the printed gains eq. 11.56 by inverse LQ
+    # (quadmodel.lq.fit_input_weights, notebook 11).
+    q2_phi: float = _p(0.0015069, "1/stick^2", "recovered from eq. 11.56 (notebook 11)",
+                       positive=True)
+    q2_theta: float = _p(0.0015004, "1/stick^2", "recovered from eq. 11.56 (notebook 11)",
+                         positive=True)
+    q2_z: float = _p(0.055176, "1/N^2", "recovered from eq. 11.56 (notebook 11)",
+                     positive=True)
+    q2_psi: float = _p(0.00050284, "1/stick^2", "recovered from eq. 11.56 (notebook 11)",
+                       positive=True)
+    # Hand-tuned integral gains, eq. 11.71 (with Q1i = 0, ch. 11.5.1).
+    ki_xy: float = _p(1.5, "stick/(m s)", "eq. 11.71")
+    ki_z: float = _p(2.0, "N/(m s)", "eq. 11.71")
+    ki_psi: float = _p(0.6, "stick/(rad s)", "eq. 11.71")
+    # Observer speed of Algorithm 2: poles p_scale times faster than the fastest plant pole.
+    p_scale: float = _p(4.0, "-", "Algorithm 2", positive=True)
+
     # Sample time: not printed; 100 Hz Vicon (ch. 1.3) and eq. 11.30 = exp(p T) give 0.01 s.
     T: float = _p(0.01, "s", "ch. 1.3 (Vicon 100 Hz); checked against eq. 11.30 in notebook 07",
                   positive=True)

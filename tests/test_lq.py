@@ -14,6 +14,10 @@ KS_PRINTED[2, [2, 8]] = [4.17, 1.70]
 KS_PRINTED[3, [5, 10, 13]] = [98.56, 13.07, 0.45]
 
 
+Q1E, Q2, KI = lq.weights(Parameters())
+Q2_DEFAULT = np.diag(Q2)
+
+
 @pytest.fixture(scope="module")
 def disc():
     return linear.discrete(Parameters())
@@ -49,8 +53,7 @@ def test_value_iteration_converges_to_the_dare_solution_for_random_weightings():
 
 
 def test_algorithm_1_on_the_quadrotor_stops_short_of_dlqr(disc):
-    Q1 = disc.C.T @ lq.Q1E @ disc.C
-    Q2 = np.diag(lq.Q2_RECOVERED)
+    Q1 = disc.C.T @ Q1E @ disc.C
     vi = lq.value_iteration(disc.A, disc.B, Q1, Q2)
     K, _, _ = ct.dlqr(disc.A, disc.B, Q1, Q2)
     rel = np.linalg.norm(vi.K - K) / np.linalg.norm(K)
@@ -59,22 +62,21 @@ def test_algorithm_1_on_the_quadrotor_stops_short_of_dlqr(disc):
 
 
 def test_dare_solver_fails_on_the_reference_augmented_system(disc):
-    Phi, Gamma, _, Q1 = lq.reference_augmented(disc)
+    Phi, Gamma, _, Q1 = lq.reference_augmented(disc, Q1E)
     with pytest.raises((ValueError, np.linalg.LinAlgError)):
-        scipy.linalg.solve_discrete_are(Phi, Gamma, Q1, np.diag(lq.Q2_RECOVERED))
+        scipy.linalg.solve_discrete_are(Phi, Gamma, Q1, Q2)
 
 
 def test_reference_design_equals_algorithm_1_on_the_augmented_system(disc):
-    Q2 = np.diag(lq.Q2_RECOVERED)
-    design = lq.reference_design(disc, Q2)
-    Phi, Gamma, _, Q1 = lq.reference_augmented(disc)
+    design = lq.reference_design(disc, Q2, Q1E)
+    Phi, Gamma, _, Q1 = lq.reference_augmented(disc, Q1E)
     vi = lq.value_iteration(Phi, Gamma, Q1, Q2, rtol=1e-12)
     np.testing.assert_allclose(vi.K[:, :15], design.Ks, rtol=0, atol=1e-6 * np.abs(design.Ks).max())
     np.testing.assert_allclose(vi.K[:, 15:], design.Kr, rtol=0, atol=1e-6 * np.abs(design.Kr).max())
 
 
 def test_kr_is_minus_ks_on_the_referenced_outputs(disc):
-    design = lq.reference_design(disc, np.diag(lq.Q2_RECOVERED))
+    design = lq.reference_design(disc, Q2, Q1E)
     np.testing.assert_allclose(design.Kr, -design.Ks @ disc.C.T @ lq.H_R, atol=1e-8)
 
 
@@ -83,7 +85,7 @@ def test_a_diagonal_q2_reproduces_the_printed_gains():
     assert rel.size == 15                    # eq. 11.56 prints 15 non-zero entries
     assert np.max(np.abs(rel)) < 0.012       # every printed entry within 1.2 %
     assert np.median(np.abs(rel)) < 0.001
-    np.testing.assert_allclose(q, lq.Q2_RECOVERED, rtol=1e-3)
+    np.testing.assert_allclose(q, Q2_DEFAULT, rtol=1e-3)
     # The yaw row as printed (13.07, 0.45 in the theta columns) cannot be fitted at all.
     _, rel_as_printed = lq.fit_input_weights(Parameters(), KS_PRINTED)
     assert np.max(np.abs(rel_as_printed)) >= 1.0 - 1e-9
@@ -103,7 +105,7 @@ def test_both_placement_methods_place_the_observer_poles(disc, method):
 
 
 def test_bad_weights_are_rejected(disc):
-    Q1 = disc.C.T @ lq.Q1E @ disc.C
+    Q1 = disc.C.T @ Q1E @ disc.C
     with pytest.raises(lq.DesignError, match="positive definite"):
         lq.value_iteration(disc.A, disc.B, Q1, np.zeros((4, 4)))
     with pytest.raises(lq.DesignError, match="shapes"):
@@ -112,3 +114,11 @@ def test_bad_weights_are_rejected(disc):
         lq.value_iteration(disc.A, disc.B, -Q1, np.eye(4))
     with pytest.raises(lq.DesignError, match="p_scale"):
         lq.observer_poles(disc, p_scale=0)
+
+
+def test_design_follows_parameter_overrides():
+    base, heavier = lq.design(), lq.design(Parameters().replace(m=0.5, q2_z=0.1))
+    assert not np.allclose(base.Ks[2], heavier.Ks[2])
+    np.testing.assert_allclose(base.Ks[[0, 1, 3]], heavier.Ks[[0, 1, 3]], rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(base.Ki, KI)
+    assert KI[0, 1] == -1.5 and KI[1, 0] == 1.5 and KI[2, 2] == -2 and KI[3, 5] == -0.6
