@@ -122,26 +122,19 @@ def reference_design(disc: ct.StateSpace, Q2, Q1e: np.ndarray, H_r: np.ndarray =
     return ReferenceDesign(np.asarray(Ks), Kr, Q1e, Q2, np.asarray(poles))
 
 
-#: Printed gains, eq. 11.55-11.56, as (row input, state or reference index) -> value.
 def printed_Ks_entries(Ks_printed: np.ndarray) -> list[tuple[int, int, float]]:
     """The non-zero entries of a printed ``Ks`` as ``(row, column, value)``."""
     return [(i, j, float(Ks_printed[i, j])) for i, j in zip(*np.nonzero(Ks_printed))]
 
 
-def fit_input_weights(p: Parameters, Ks_printed: np.ndarray,
-                      columns: dict[tuple[int, int], int] | None = None
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Inverse LQ: the diagonal ``Q2`` whose design reproduces the printed non-zero ``Ks``
-    entries best in relative least squares. Returns ``(Q2 diagonal, relative errors)``.
-
-    `columns` maps a printed ``(row, column)`` to the state column it belongs to, for rows
-    that the print misaligns (eq. 11.56's yaw row).
-    """
+def fit_input_weights(p: Parameters, Ks_printed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse LQ: the diagonal ``Q2`` whose design (with ``Q1e`` and the plant of `p`)
+    reproduces the non-zero entries of a printed ``Ks`` best in relative least squares.
+    Returns ``(Q2 diagonal, relative error of each entry)``; the starting point is
+    ``1e-4`` for the sticks and ``0.05`` for ``F_z``."""
     disc = linear.discrete(p)
     Q1e = weights(p)[0]
-    entries = printed_Ks_entries(Ks_printed)
-    columns = columns or {}
-    targets = [(i, columns.get((i, j), j), v) for i, j, v in entries]
+    targets = printed_Ks_entries(Ks_printed)
 
     def residual(log_q: np.ndarray) -> np.ndarray:
         Ks = reference_design(disc, np.diag(np.exp(log_q)), Q1e).Ks
@@ -194,12 +187,6 @@ def observer_gain(disc: ct.StateSpace, poles: np.ndarray | None = None,
     else:
         raise DesignError(f"method must be 'varga' or 'yt', got {method!r}")
     return np.asarray(L)
-
-
-#: eq. 11.55-11.56 as printed (u = -K x; eq. 11.56's yaw row is misaligned: its 13.07 and
-#: 0.45 sit in the w_theta and wd_theta columns). Kept here for the inverse-LQ fit; the
-#: scorecard compares designs against data/published.toml.
-PRINTED_KS_MISALIGNED = {(3, 10): 11, (3, 13): 14}
 
 
 @dataclass(frozen=True)

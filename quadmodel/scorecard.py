@@ -19,10 +19,11 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from quadmodel import calibration, forces, linear
+from quadmodel import calibration, forces, linear, lq
 from quadmodel.parameters import Parameters
 
-PUBLISHED = Path(__file__).resolve().parent.parent / "data" / "published.toml"
+DATA = Path(__file__).resolve().parent.parent / "data"
+PUBLISHED = DATA / "published.toml"
 VERDICTS = ("match", "deviates", "not computed")
 
 
@@ -61,6 +62,14 @@ def load_published(path: Path | str = PUBLISHED) -> list[dict]:
     """Entries of ``published.toml``, checked for required fields and unique ids."""
     with open(path, "rb") as fh:
         entries = tomllib.load(fh).get("entry", [])
+    by_id = {e.get("id"): e for e in entries}
+    for e in entries:
+        if "published_from" in e:
+            source = by_id.get(e["published_from"])
+            if source is None or "published" not in source:
+                raise ScorecardError(f"{path}: {e.get('id')}: published_from names no entry "
+                                     f"with a published value: {e['published_from']!r}")
+            e["published"] = source["published"]
     seen = set()
     for k, e in enumerate(entries):
         missing = [f for f in _REQUIRED if f not in e]
@@ -221,6 +230,62 @@ def _phase_margin(p: Parameters) -> Computed:
                     .phase_margin)
 
 
+# --- ch. 11 -------------------------------------------------------------------------------
+
+_KS_ROWS = ("eq-11.56-Ks-roll", "eq-11.56-Ks-pitch", "eq-11.56-Ks-z", "eq-11.56-Ks-yaw")
+
+
+def printed_Ks(as_printed: bool = False) -> np.ndarray:
+    """eq. 11.56 as a 4x15 matrix from ``published.toml``; ``as_printed`` keeps the print's
+    column positions (the yaw row's misplaced entries) instead of where they belong."""
+    entries = {e["id"]: e for e in load_published()}
+    Ks = np.zeros((4, len(linear.STATE_NAMES)))
+    for entry_id in _KS_ROWS:
+        e = entries[entry_id]
+        cols = e.get("printed_columns", e["columns"]) if as_printed else e["columns"]
+        row = linear.INPUT_NAMES.index(e["row"])
+        for name, value in zip(cols, e["published"]):
+            Ks[row, linear.STATE_NAMES.index(name)] = value
+    return Ks
+
+
+@lru_cache(maxsize=8)
+def _algorithm_1(p: Parameters) -> np.ndarray:
+    """``[Ks Kr]`` by Algorithm 1 on the reference-augmented system, as the report did."""
+    disc = linear.discrete(p)
+    Q1e, Q2, _ = lq.weights(p)
+    Phi, Gamma, _, Q1 = lq.reference_augmented(disc, Q1e)
+    return lq.value_iteration(Phi, Gamma, Q1, Q2).K
+
+
+def _ks_row(entry_id: str) -> Callable[[Parameters], Computed]:
+    def compute(p: Parameters) -> Computed:
+        e = {x["id"]: x for x in load_published()}[entry_id]
+        K = _algorithm_1(p)
+        row = linear.INPUT_NAMES.index(e["row"])
+        return Computed([float(K[row, linear.STATE_NAMES.index(c)]) for c in e["columns"]])
+    return compute
+
+
+def _kr(p: Parameters) -> Computed:
+    Kr = _algorithm_1(p)[:, len(linear.STATE_NAMES):]
+    return Computed([float(Kr[0, 1]), float(Kr[1, 0]), float(Kr[2, 2]), float(Kr[3, 3])])
+
+
+def _observer_poles(p: Parameters) -> Computed:
+    disc = linear.discrete(p)
+    L = lq.design(p).L
+    return Computed(_real_if_close(np.linalg.eigvals(disc.A - L @ disc.C)))
+
+
+def _printed_L_poles(p: Parameters) -> Computed:
+    import pandas as pd
+
+    L = pd.read_csv(DATA / "printed" / "eq_11_32_L.csv", header=None, comment="#").to_numpy()
+    disc = linear.discrete(p)
+    return Computed(_real_if_close(np.linalg.eigvals(disc.A - L @ disc.C)))
+
+
 COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
     "table-A.1-delta-mass": _delta_mass,
     "eq-A.4-a3": _thrust_coefficient(0),
@@ -245,6 +310,10 @@ COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
     "fig-8.6-integrator-phase": _integrator_phase,
     "fig-8.7-pitch-phase": _pitch_phase,
     "fig-8.8-phase-margin": _phase_margin,
+    **{entry_id: _ks_row(entry_id) for entry_id in _KS_ROWS},
+    "eq-11.55-Kr": _kr,
+    "eq-11.31-observer-poles": _observer_poles,
+    "eq-11.32-L": _printed_L_poles,
 }
 
 

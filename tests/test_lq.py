@@ -3,15 +3,11 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from quadmodel import linear, lq
+from quadmodel import linear, lq, scorecard
 from quadmodel.parameters import Parameters
 
-# eq. 11.56 as printed (yaw row misaligned: lq.PRINTED_KS_MISALIGNED).
-KS_PRINTED = np.zeros((4, 15))
-KS_PRINTED[0, [1, 3, 7, 9, 12]] = [66.79, 310.41, 64.98, 21.05, 0.30]
-KS_PRINTED[1, [0, 4, 6, 10, 13]] = [-66.77, 305.44, -64.45, 21.74, 0.42]
-KS_PRINTED[2, [2, 8]] = [4.17, 1.70]
-KS_PRINTED[3, [5, 10, 13]] = [98.56, 13.07, 0.45]
+# eq. 11.56 from data/published.toml, with the yaw row's entries where they belong.
+KS_PRINTED = scorecard.printed_Ks()
 
 
 Q1E, Q2, KI = lq.weights(Parameters())
@@ -81,13 +77,13 @@ def test_kr_is_minus_ks_on_the_referenced_outputs(disc):
 
 
 def test_a_diagonal_q2_reproduces_the_printed_gains():
-    q, rel = lq.fit_input_weights(Parameters(), KS_PRINTED, columns=lq.PRINTED_KS_MISALIGNED)
+    q, rel = lq.fit_input_weights(Parameters(), KS_PRINTED)
     assert rel.size == 15                    # eq. 11.56 prints 15 non-zero entries
     assert np.max(np.abs(rel)) < 0.012       # every printed entry within 1.2 %
     assert np.median(np.abs(rel)) < 0.001
     np.testing.assert_allclose(q, Q2_DEFAULT, rtol=1e-3)
     # The yaw row as printed (13.07, 0.45 in the theta columns) cannot be fitted at all.
-    _, rel_as_printed = lq.fit_input_weights(Parameters(), KS_PRINTED)
+    _, rel_as_printed = lq.fit_input_weights(Parameters(), scorecard.printed_Ks(as_printed=True))
     assert np.max(np.abs(rel_as_printed)) >= 1.0 - 1e-9
 
 

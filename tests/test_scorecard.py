@@ -105,3 +105,23 @@ def test_per_value_tolerances_are_applied_after_matching():
             scorecard.evaluate(entry, Parameters())
     finally:
         scorecard.COMPUTE["eq-11.30-poles"] = fn
+
+
+def test_published_from_shares_one_printed_list(tmp_path):
+    entries = {e["id"]: e for e in scorecard.load_published()}
+    assert entries["eq-11.32-L"]["published"] == entries["eq-11.31-observer-poles"]["published"]
+    bad = tmp_path / "p.toml"
+    bad.write_text('[[entry]]\nid = "a"\nsource = "s"\nquantity = "q"\nunit = "-"\n'
+                   'kind = "scalar"\ntolerance = 0\nexpected = "match"\n'
+                   'published_from = "nowhere"\n')
+    with pytest.raises(scorecard.ScorecardError, match="published_from"):
+        scorecard.load_published(bad)
+
+
+def test_printed_ks_puts_the_yaw_entries_where_they_belong():
+    fixed, printed = scorecard.printed_Ks(), scorecard.printed_Ks(as_printed=True)
+    i = {n: k for k, n in enumerate(("x", "y", "z", "phi", "theta", "psi", "v1", "v2", "v3",
+                                     "w_phi", "w_theta", "w_psi", "wd_phi", "wd_theta",
+                                     "wd_psi"))}
+    assert fixed[3, i["w_psi"]] == 13.07 and printed[3, i["w_theta"]] == 13.07
+    assert np.count_nonzero(fixed) == np.count_nonzero(printed) == 15
