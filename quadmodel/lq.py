@@ -35,6 +35,7 @@ class ValueIteration:
     S: np.ndarray
     iterations: int
     converged: bool
+    history: tuple[float, ...] = ()
 
 
 def _check_weights(Phi, Gamma, Q1, Q2) -> tuple[np.ndarray, ...]:
@@ -54,24 +55,36 @@ def _check_weights(Phi, Gamma, Q1, Q2) -> tuple[np.ndarray, ...]:
     return Phi, Gamma, Q1, Q2
 
 
-def value_iteration(Phi, Gamma, Q1, Q2, rtol: float = 1e-6, max_iter: int = 100_000
-                    ) -> ValueIteration:
+def value_iteration(Phi, Gamma, Q1, Q2, rtol: float = 1e-6, max_iter: int = 100_000,
+                    reference: np.ndarray | None = None) -> ValueIteration:
     """Algorithm 1 as printed: iterate eq. 11.18-11.19 from ``S = Q1`` until
-    ``|K - K_old| <= rtol |K|`` (matrix 2-norms, MATLAB's ``norm``)."""
+    ``|K - K_old| <= rtol |K|`` (matrix 2-norms, MATLAB's ``norm``).
+
+    With a `reference` gain (e.g. ``control.dlqr``'s), ``history`` records the relative
+    distance ``|K - reference| / |reference|`` after each iteration."""
     Phi, Gamma, Q1, Q2 = _check_weights(Phi, Gamma, Q1, Q2)
+    history: list[float] = []
+    ref_norm = np.linalg.norm(reference, 2) if reference is not None else 1.0
+
+    def record(K: np.ndarray) -> None:
+        if reference is not None:
+            history.append(float(np.linalg.norm(K - reference, 2) / ref_norm))
+
     S = Q1.copy()
     K_old = np.zeros((Gamma.shape[1], Phi.shape[0]))
     K = np.linalg.solve(Q2 + Gamma.T @ S @ Gamma, Gamma.T @ S @ Phi)
     S = Q1 + Phi.T @ S @ Phi - K.T @ Gamma.T @ S @ Phi
+    record(K)
     iterations = 1
     while np.linalg.norm(K - K_old, 2) > rtol * np.linalg.norm(K, 2):
         if iterations >= max_iter:
-            return ValueIteration(K, S, iterations, False)
+            return ValueIteration(K, S, iterations, False, tuple(history))
         K_old = K
         K = np.linalg.solve(Q2 + Gamma.T @ S @ Gamma, Gamma.T @ S @ Phi)
         S = Q1 + Phi.T @ S @ Phi - K.T @ Gamma.T @ S @ Phi
+        record(K)
         iterations += 1
-    return ValueIteration(K, S, iterations, True)
+    return ValueIteration(K, S, iterations, True, tuple(history))
 
 
 def reference_augmented(disc: ct.StateSpace, Q1e: np.ndarray, H_r: np.ndarray = H_R
@@ -226,3 +239,19 @@ def design(p: Parameters | None = None) -> Design:
     poles = observer_poles(disc, p.p_scale)
     return Design(Q1e, Q2, ref.Ks, ref.Kr, Ki, observer_gain(disc, poles), poles,
                   ref.closed_loop_poles)
+
+
+def yaw_scheduled(K: np.ndarray, psi: float, columns: tuple[int, int]) -> np.ndarray:
+    """Gain scheduling of ch. 11.6: the columns of `K` acting on the earth-frame pair
+    (x, y) at `columns` are multiplied by the yaw rotation ``C_z(psi)`` (eq. 11.72), so the
+    gain acts on the position error seen in the vehicle's heading frame.
+
+    Apply it to ``Ks`` (x, y states), ``Kr`` (x, y references) and ``Ki`` (x, y integral
+    states); the body-frame velocities ``v1, v2`` need no rotation. ``psi = 0`` returns `K`.
+    """
+    K = np.array(K, dtype=float, copy=True)
+    c, s = np.cos(psi), np.sin(psi)
+    C_z = np.array([[c, s], [-s, c]])
+    i, j = columns
+    K[:, [i, j]] = K[:, [i, j]] @ C_z
+    return K

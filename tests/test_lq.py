@@ -118,3 +118,30 @@ def test_design_follows_parameter_overrides():
     np.testing.assert_allclose(base.Ks[[0, 1, 3]], heavier.Ks[[0, 1, 3]], rtol=1e-9, atol=1e-9)
     np.testing.assert_array_equal(base.Ki, KI)
     assert KI[0, 1] == -1.5 and KI[1, 0] == 1.5 and KI[2, 2] == -2 and KI[3, 5] == -0.6
+
+
+def test_value_iteration_history_decreases_to_the_stopping_distance(disc):
+    Q1 = disc.C.T @ Q1E @ disc.C
+    K, _, _ = ct.dlqr(disc.A, disc.B, Q1, Q2)
+    vi = lq.value_iteration(disc.A, disc.B, Q1, Q2, reference=K)
+    assert len(vi.history) == vi.iterations
+    assert vi.history[-1] < 1e-3 < vi.history[0]
+
+
+def test_yaw_scheduling_rotates_the_position_error_into_the_heading_frame():
+    design = lq.design()
+    Ks = design.Ks
+    psi = 0.7
+    Ks_psi = lq.yaw_scheduled(Ks, psi, (0, 1))
+    np.testing.assert_array_equal(lq.yaw_scheduled(Ks, 0.0, (0, 1)), Ks)
+    # An earth-frame error seen from a vehicle yawed by psi gives the command the unrotated
+    # design gives for that error expressed in the vehicle's heading frame.
+    e_earth = np.array([0.3, -0.2])
+    c, s = np.cos(psi), np.sin(psi)
+    e_heading = np.array([[c, s], [-s, c]]) @ e_earth
+    x_earth = np.zeros(15)
+    x_earth[:2] = e_earth
+    x_heading = np.zeros(15)
+    x_heading[:2] = e_heading
+    np.testing.assert_allclose(Ks_psi @ x_earth, Ks @ x_heading, atol=1e-12)
+    assert np.all(Ks_psi[:, 2:] == Ks[:, 2:])
