@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadmodel import linear
+from quadmodel import linear, lq
 from quadmodel.parameters import Parameters
 
 
@@ -19,12 +19,21 @@ def _matrix(M: np.ndarray, name: str) -> list[list[float]]:
     return M.tolist()
 
 
+def _complex_list(values: np.ndarray) -> list:
+    values = np.asarray(values)
+    if np.all(np.abs(values.imag) < 1e-12):
+        return values.real.tolist()
+    return [{"re": float(v.real), "im": float(v.imag)} for v in values]
+
+
 def model_document(p: Parameters | None = None) -> dict:
     """Parameters, continuous ``A, B, C`` (eq. 7.21-7.22), discrete ``Phi, Gamma, H``
-    (eq. 7.31-7.35, ZOH at ``T``) and the state, input and output names."""
+    (eq. 7.31-7.35, ZOH at ``T``), the state, input and output names, and the ch. 11
+    design: ``Ks, Kr, Ki, L``, the weights ``Q1e, Q2``, observer and regulator poles."""
     p = p or Parameters()
     cont = linear.continuous(p)
     disc = linear.discrete(p)
+    d = lq.design(p)
     return {
         "params": p.as_dict(),
         "T": p.T,
@@ -34,4 +43,10 @@ def model_document(p: Parameters | None = None) -> dict:
         "A": _matrix(cont.A, "A"), "B": _matrix(cont.B, "B"), "C": _matrix(cont.C, "C"),
         "Phi": _matrix(disc.A, "Phi"), "Gamma": _matrix(disc.B, "Gamma"),
         "H": _matrix(disc.C, "H"),
+        "references": ["x", "y", "z", "psi"],
+        "Q1e": _matrix(d.Q1e, "Q1e"), "Q2": _matrix(d.Q2, "Q2"),
+        "Ks": _matrix(d.Ks, "Ks"), "Kr": _matrix(d.Kr, "Kr"), "Ki": _matrix(d.Ki, "Ki"),
+        "L": _matrix(d.L, "L"),
+        "observer_poles": _complex_list(d.observer_poles),
+        "regulator_poles": _complex_list(d.regulator_poles),
     }

@@ -79,6 +79,15 @@ def test_cli_export_writes_the_model_and_overrides_flow_downstream(tmp_path):
     assert db["B"][i][2] == pytest.approx(1 / 0.62)
     assert db["A"][i][i] == pytest.approx(-0.30 / 0.62)
     assert db["Gamma"] != da["Gamma"] and np.array(da["Phi"]).shape == (15, 15)
+    for key, shape in (("Ks", (4, 15)), ("Kr", (4, 4)), ("Ki", (4, 6)), ("L", (15, 6)),
+                       ("Q1e", (6, 6)), ("Q2", (4, 4))):
+        assert np.array(da[key]).shape == shape
+    assert len(da["observer_poles"]) == 15 and len(da["regulator_poles"]) == 15
+    # The heavier vehicle gets a re-designed z row, the other rows stay.
+    assert db["Ks"][2] != da["Ks"][2] and db["Ks"][0] == pytest.approx(da["Ks"][0], abs=1e-9)
+    dc = json.loads((tmp_path / "c.json").read_text()) if run_cli(
+        "export", str(tmp_path / "c.json"), "--set", "q2_z=0.2").returncode == 0 else None
+    assert dc and dc["Q2"][2][2] == 0.2 and dc["Ks"][2][2] < da["Ks"][2][2]
 
 
 @pytest.mark.parametrize("arg, message", [("mass=1", "unknown parameter"),
