@@ -1,0 +1,566 @@
+"""Runtime controllers for the X-3D-BL and their linearised analysis.
+
+PID controller of ch. 10 (`PIDGains`, `PIDStateVector`, `PIDController`, `pid_lti`,
+`pid_closed_loop`, `pid_broken_loop`, `pid_loop_margins`).
+
+The cascade is Fig. 10.1 / eq. 10.1-10.3 with the gains of Table 10.1:
+
+* position PI per axis in the earth frame, ``v_ref = Kp (r - p) + Ki int (r - p)``;
+* the horizontal velocity references rotated into the body frame with the yaw rotation
+  ``C_z(psi)`` (eq. 3.3 = eq. 11.72; ch. 10.1: "via a direct cosine matrix transformed into
+  the body frame");
+* the velocity P controller of eq. 10.2, ``angle_ref = +-(v_ref - K v)``, then the attitude P
+  controller of eq. 10.1, ``S = k (angle_ref - angle)``;
+* z: position PI -> vertical velocity reference -> velocity P (Table 10.1 "velocity Z")
+  -> collective stick around the hover stick;
+* yaw: PI on the wrapped yaw error -> ``S_psi``.
+
+Signs, from the model's conventions (ch. 2.1, Table 1.1, ch. 7):
+
+* pitch: eq. 7.8 ``v1_dot = -g theta``, so positive pitch accelerates towards -x. To move
+  towards +x the pitch reference must be negative: ``theta_ref = -(v1_ref - K v1)``.
+  A vehicle at +x of its reference gets ``v1_ref < 0``, ``theta_ref > 0``, ``S_theta > 0``.
+* roll: eq. 7.9 ``v2_dot = +g phi``: ``phi_ref = +(v2_ref - K v2)``; a vehicle at +y of its
+  reference gets ``S_phi < 0``.
+* attitude: eq. 4.4-4.6 have positive DC gains ``b0/a0`` from stick to body rate, and at
+  hover ``Theta_dot = omega`` (eq. 3.9), so ``S = +k (angle_ref - angle)``.
+* z points down (ch. 2.1) and 100 is minimum collective (Table 1.1): the thrust slope
+  (`forces.thrust_slope`) is negative, so a larger ``S_col`` is less thrust, i.e. a larger
+  downward body force ``F_z`` (eq. 6.20-6.21). A vehicle below its reference (``z > z_ref``)
+  gets ``v3_ref < 0`` (climb) and ``S_col = S_hover + k_vz (v3_ref - v3) < S_hover``: more
+  thrust.
+* yaw: positive ``S_psi`` gives a positive yaw rate, so ``S_psi = Kp e + Ki int e`` with
+  ``e = wrap(psi_ref - psi)``.
+
+Eq. 10.1-10.3 are printed with all angles zero and pair the roll angle with the x reference
+"for simplicity"; with the model's axes x is driven by pitch and y by roll, as above.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+from scipy import signal
+
+from quadmodel import forces, linear
+from quadmodel.parameters import Parameters
+
+PID_MEASUREMENTS = ("x", "y", "z", "phi", "theta", "psi")          # Vicon, eq. 7.25
+PID_REFERENCES = ("x_ref", "y_ref", "z_ref", "psi_ref")
+PID_STICKS = ("S_phi", "S_theta", "S_col", "S_psi")                 # Table 1.1 units
+#: The 12-element output of the state-vector block (ch. 10.2), in the order of eq. 7.14.
+PID_STATE_VECTOR = ("x", "y", "z", "phi", "theta", "psi", "v1", "v2", "v3",
+                    "w_phi", "w_theta", "w_psi")
+
+
+class PIDError(ValueError):
+    """Gains, parameters or signals the PID controller cannot use."""
+
+
+# --- gains -------------------------------------------------------------------------------
+
+def _g(default: float, source: str):
+    return dataclasses.field(default=default, metadata={"source": source})
+
+
+_T101 = "Table 10.1"
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Gains of Table 10.1, the velocity subtraction ``K`` and the state-vector filter.
+
+    Every Table 10.1 entry is held, zeros included. The cascade implements the non-zero
+    ones; a non-zero Ki on roll/pitch/velocity z or any non-zero Kd is rejected, because
+    the report gives no structure for them (Fig. 10.4 shows only the generic PID block).
+    Units: position gains in (m/s)/m and (m/s)/(m s); the horizontal "velocity" output is
+    an angle reference in rad per m/s (eq. 10.2); attitude gains in stick units per rad;
+    velocity z in stick units per m/s; yaw in stick units per rad (and per rad s).
+    """
+
+    kp_x: float = _g(0.2, _T101 + ", position control, Position X")
+    ki_x: float = _g(0.03, _T101 + ", position control, Position X")
+    kd_x: float = _g(0.0, _T101 + ", position control, Position X")
+    kp_y: float = _g(0.2, _T101 + ", position control, Position Y")
+    ki_y: float = _g(0.03, _T101 + ", position control, Position Y")
+    kd_y: float = _g(0.0, _T101 + ", position control, Position Y")
+    kp_z: float = _g(0.45, _T101 + ", position control, Position Z")
+    ki_z: float = _g(0.15, _T101 + ", position control, Position Z")
+    kd_z: float = _g(0.0, _T101 + ", position control, Position Z")
+    kp_phi: float = _g(200.0, _T101 + ", attitude/velocity control, Roll")
+    ki_phi: float = _g(0.0, _T101 + ", attitude/velocity control, Roll")
+    kd_phi: float = _g(0.0, _T101 + ", attitude/velocity control, Roll")
+    kp_theta: float = _g(200.0, _T101 + ", attitude/velocity control, Pitch")
+    ki_theta: float = _g(0.0, _T101 + ", attitude/velocity control, Pitch")
+    kd_theta: float = _g(0.0, _T101 + ", attitude/velocity control, Pitch")
+    kp_vz: float = _g(30.0, _T101 + ", attitude/velocity control, velocity Z")
+    ki_vz: float = _g(0.0, _T101 + ", attitude/velocity control, velocity Z")
+    kd_vz: float = _g(0.0, _T101 + ", attitude/velocity control, velocity Z")
+    kp_psi: float = _g(50.0, _T101 + ", yaw control, Yaw")
+    ki_psi: float = _g(5.0, _T101 + ", yaw control, Yaw")
+    kd_psi: float = _g(0.0, _T101 + ", yaw control, Yaw")
+    K: float = _g(0.2, "ch. 10.2: the subtraction of horizontal velocities of Fig. 10.1 / "
+                  "eq. 10.2, in the attitude/velocity control block")
+    cutoff_hz: float = _g(25.0, "ch. 10.2 / Fig. 10.3: both second-order Butterworth filters "
+                          "of the state-vector block")
+    T: float = _g(0.01, "sample time: the Vicon rate of 100 Hz (ch. 1.3); not printed in "
+                  "ch. 10 (same value as Parameters.T)")
+    limit: float = _g(100.0, "Table 1.1: stick inputs are +-100")
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                raise PIDError(f"gain {f.name!r} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise PIDError(f"gain {f.name!r} must be finite, got {value!r}")
+        for name in ("T", "cutoff_hz", "limit"):
+            if getattr(self, name) <= 0:
+                raise PIDError(f"{name!r} must be > 0, got {getattr(self, name)!r}")
+        if not self.cutoff_hz < 0.5 / self.T:
+            raise PIDError(f"cutoff_hz {self.cutoff_hz} must be below the Nyquist frequency "
+                           f"{0.5 / self.T} Hz")
+        unsupported = [n for n in ("ki_phi", "ki_theta", "ki_vz", "kd_x", "kd_y", "kd_z",
+                                   "kd_phi", "kd_theta", "kd_vz", "kd_psi")
+                       if getattr(self, n) != 0]
+        if unsupported:
+            raise PIDError(f"gain(s) {', '.join(unsupported)} must be 0: Table 10.1 has 0 "
+                           "there and the cascade of Fig. 10.1 has no such term")
+
+    def replace(self, **changes: float) -> "PIDGains":
+        """A copy with some gains changed; unknown names raise `PIDError`."""
+        known = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise PIDError(f"unknown gain(s) {', '.join(unknown)}; known: {sorted(known)}")
+        return dataclasses.replace(self, **changes)
+
+    def table(self) -> list[dict[str, object]]:
+        """Rows of Table 10.1 (Simulink block, variable, Kp, Ki, Kd)."""
+        rows = (("Position control", "Position X", "x"),
+                ("Position control", "Position Y", "y"),
+                ("Position control", "Position Z", "z"),
+                ("Attitude/velocity control", "Roll", "phi"),
+                ("Attitude/velocity control", "Pitch", "theta"),
+                ("Attitude/velocity control", "velocity Z", "vz"),
+                ("Yaw control", "Yaw", "psi"))
+        return [{"block": b, "variable": v, "Kp": getattr(self, f"kp_{s}"),
+                 "Ki": getattr(self, f"ki_{s}"), "Kd": getattr(self, f"kd_{s}")}
+                for b, v, s in rows]
+
+
+def pid_butterworth(gains: PIDGains | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(b, a)`` of the second-order Butterworth low-pass of the state-vector block.
+
+    ``scipy.signal.butter(2, 25, fs=100)``: the bilinear transform with the cut-off
+    pre-warped, which is what a digital Butterworth design (MATLAB ``butter``, Simulink's
+    digital filter blocks) gives. At 100 Hz the 25-Hz cut-off is half the Nyquist frequency:
+    a continuous filter discretised any other way would have its -3 dB point moved
+    (frequency warping, aliasing with impulse invariance); the bilinear design puts -3 dB
+    exactly at 25 Hz and both zeros at z = -1, i.e. full rejection at the 50-Hz Nyquist
+    frequency. The result has ``a = [1, 0, 0.1716]``, poles at ``+-0.414 j``.
+    """
+    gains = gains or PIDGains()
+    b, a = signal.butter(2, gains.cutoff_hz, fs=1.0 / gains.T)
+    return np.asarray(b, dtype=float), np.asarray(a, dtype=float)
+
+
+# --- numeric rotations (eq. 3.3, 3.4, 3.7) -----------------------------------------------
+
+def yaw_rotation(psi) -> np.ndarray:
+    """``C_z(psi)`` of eq. 3.3 / 11.72 for scalar or batched `psi`: shape ``(..., 3, 3)``."""
+    psi = np.asarray(psi, dtype=float)
+    c, s = np.cos(psi), np.sin(psi)
+    o, i = np.zeros_like(psi), np.ones_like(psi)
+    return np.stack([np.stack([c, s, o], -1), np.stack([-s, c, o], -1),
+                     np.stack([o, o, i], -1)], -2)
+
+
+def body_from_earth(phi, theta, psi) -> np.ndarray:
+    """``bC_e = C_x(phi) C_y(theta) C_z(psi)`` (eq. 3.4 with the (2,1) element as derived,
+    not as printed), shape ``(..., 3, 3)``; ``bC_e = eC_b^T`` maps earth to body vectors."""
+    phi, theta, psi = np.broadcast_arrays(*(np.asarray(a, dtype=float)
+                                            for a in (phi, theta, psi)))
+    cf, sf, ct_, st, cp, sp_ = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
+                                np.cos(psi), np.sin(psi))
+    rows = [[ct_ * cp, ct_ * sp_, -st],
+            [-cf * sp_ + sf * st * cp, cf * cp + sf * st * sp_, sf * ct_],
+            [sf * sp_ + cf * st * cp, -sf * cp + cf * st * sp_, cf * ct_]]
+    return np.stack([np.stack(r, -1) for r in rows], -2)
+
+
+def body_rates_matrix(phi, theta) -> np.ndarray:
+    """``bH_e(Theta)`` of eq. 3.7 (``b_omega = bH_e Theta_dot``), shape ``(..., 3, 3)``."""
+    phi, theta = np.broadcast_arrays(np.asarray(phi, dtype=float),
+                                     np.asarray(theta, dtype=float))
+    cf, sf, ct_, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
+    o, i = np.zeros_like(phi), np.ones_like(phi)
+    rows = [[i, o, -st], [o, cf, sf * ct_], [o, -sf, cf * ct_]]
+    return np.stack([np.stack(r, -1) for r in rows], -2)
+
+
+def wrap_angle(a):
+    """Angle(s) wrapped to ``[-pi, pi)`` (Table 1.1: orientations are +-pi)."""
+    return np.mod(np.asarray(a, dtype=float) + np.pi, 2 * np.pi) - np.pi
+
+
+# --- input checks ------------------------------------------------------------------------
+
+def _signal(value, name: str, n: int) -> np.ndarray:
+    """A float copy of `value` with `n` entries on its last axis, all finite."""
+    try:
+        a = np.array(value, dtype=float)  # a copy: the caller's array is never touched
+    except (TypeError, ValueError):
+        raise PIDError(f"{name} must be numeric, got {value!r}") from None
+    if a.ndim == 0 or a.shape[-1] != n:
+        raise PIDError(f"{name} must have {n} entries on its last axis, got shape {a.shape}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        first = np.argwhere(bad)[0].tolist()
+        raise PIDError(f"{name} has non-finite value(s), the first at index {first}")
+    return a
+
+
+# --- state-vector block (Fig. 10.3) ------------------------------------------------------
+
+class PIDStateVector:
+    """The state-vector block of Fig. 10.3: the 12-element vector of ch. 10.2 from Vicon.
+
+    Positions and Euler angles pass through; the earth-frame velocity and the Euler rates
+    are backward differences ``(y[k] - y[k-1]) / T`` (angle differences wrapped to +-pi,
+    so a yaw crossing +-pi gives no spike), each filtered by the second-order Butterworth
+    low-pass of `pid_butterworth` (direct form II transposed). Then
+    ``b_v = bC_e(Theta) e_v`` (= ``eC_b^T e_v``, eq. 3.4-3.6) and
+    ``b_omega = bH_e(Theta) Theta_dot`` (eq. 3.7), with the measured angles of the
+    same sample. Filtering the earth-frame derivatives before rotating is a choice: the
+    report's figure is not in the text; at hover both orders give the same linear model.
+    A leading batch shape is allowed.
+    """
+
+    def __init__(self, gains: PIDGains | None = None):
+        self.gains = gains or PIDGains()
+        self._b, self._a = pid_butterworth(self.gains)
+        self._prev: np.ndarray | None = None
+        self._z: np.ndarray | None = None
+
+    @property
+    def batch_shape(self) -> tuple[int, ...] | None:
+        return None if self._prev is None else self._prev.shape[:-1]
+
+    def reset(self, y0) -> None:
+        """Start from measurement `y0` ``(..., 6)`` as if it had been constant: derivative
+        and filter outputs are zero at the first `step` with the same measurement."""
+        y0 = _signal(y0, "y0", 6)
+        self._prev = y0
+        self._z = np.zeros((2,) + y0.shape)
+
+    def step(self, y) -> np.ndarray:
+        """The 12-vector (order `PID_STATE_VECTOR`) for measurement `y` ``(..., 6)``."""
+        if self._prev is None:
+            raise PIDError("call reset(y0) before step()")
+        y = _signal(y, "y", 6)
+        if y.shape != self._prev.shape:
+            raise PIDError(f"y must have shape {self._prev.shape} (as at reset), "
+                           f"got {y.shape}")
+        d = y - self._prev
+        d[..., 3:] = wrap_angle(d[..., 3:])
+        d /= self.gains.T
+        b, a, z = self._b, self._a, self._z
+        out = b[0] * d + z[0]
+        z_new = np.empty_like(z)
+        z_new[0] = b[1] * d - a[1] * out + z[1]
+        z_new[1] = b[2] * d - a[2] * out
+        self._z = z_new
+        self._prev = y
+        phi, theta, psi = y[..., 3], y[..., 4], y[..., 5]
+        v_b = np.einsum("...ij,...j->...i", body_from_earth(phi, theta, psi), out[..., :3])
+        w_b = np.einsum("...ij,...j->...i", body_rates_matrix(phi, theta), out[..., 3:])
+        return np.concatenate([y, v_b, w_b], axis=-1)
+
+
+# --- runtime controller ------------------------------------------------------------------
+
+class PIDController:
+    """The ch. 10 PID cascade as a runtime object: ``reset(y0)``, then ``step(y, r) -> u``.
+
+    `y` = ``[x, y, z, phi, theta, psi]`` (Vicon, eq. 7.25, m and rad), `r` =
+    ``[x_ref, y_ref, z_ref, psi_ref]``; returns ``[S_phi, S_theta, S_col, S_psi]`` in stick
+    units, each saturated at ``+-gains.limit`` (Table 1.1). Integrators are forward Euler
+    (``i[k+1] = i[k] + T e[k]``, the output uses ``i[k]``), reset to zero by `reset` as the
+    "auto" reset of Fig. 10.4 does on engaging. There is no anti-windup (the report
+    describes none). Deterministic; arguments are never modified; a leading batch shape
+    ``(B, 6)`` / ``(B, 4)`` runs B independent vehicles (fixed at `reset`).
+    """
+
+    def __init__(self, gains: PIDGains | None = None, params: Parameters | None = None):
+        self.gains = gains or PIDGains()
+        self.params = params or Parameters()
+        self._sv = PIDStateVector(self.gains)
+        self._i: np.ndarray | None = None
+        self._u_hover: np.ndarray | None = None
+        self.last_state: np.ndarray | None = None
+
+    @property
+    def integrators(self) -> np.ndarray:
+        """Copy of the integrator states ``(..., 4)``: int of the x, y, z, psi errors."""
+        if self._i is None:
+            raise PIDError("controller not engaged: call reset(y0) first")
+        return self._i.copy()
+
+    def reset(self, y0, u_hover=None) -> None:
+        """Engage at measurement `y0`: integrators zero, filters at rest at `y0`.
+
+        `u_hover` is the collective stick the z loop works around (default
+        ``forces.hover_stick(params)``); scalar or one per vehicle.
+        """
+        y0 = _signal(y0, "y0", 6)
+        if u_hover is None:
+            u_hover = forces.hover_stick(self.params)
+        try:
+            u_hover = np.array(u_hover, dtype=float)
+        except (TypeError, ValueError):
+            raise PIDError(f"u_hover must be numeric, got {u_hover!r}") from None
+        if not np.all(np.isfinite(u_hover)):
+            raise PIDError(f"u_hover must be finite, got {u_hover}")
+        if np.any(np.abs(u_hover) > self.gains.limit):
+            raise PIDError(f"u_hover must be within +-{self.gains.limit}, got {u_hover}")
+        try:
+            self._u_hover = np.broadcast_to(u_hover, y0.shape[:-1]).copy()
+        except ValueError:
+            raise PIDError(f"u_hover shape {u_hover.shape} does not fit the batch "
+                           f"{y0.shape[:-1]}") from None
+        self._sv.reset(y0)
+        self._i = np.zeros(y0.shape[:-1] + (4,))
+        self.last_state = None
+
+    def step(self, y, r) -> np.ndarray:
+        """Sticks ``[S_phi, S_theta, S_col, S_psi]`` for measurement `y` and reference `r`."""
+        if self._i is None:
+            raise PIDError("controller not engaged: call reset(y0) first")
+        batch = self._i.shape[:-1]
+        y = _signal(y, "y", 6)
+        if y.shape != batch + (6,):
+            raise PIDError(f"y must have shape {batch + (6,)} (as at reset), got {y.shape}")
+        r = _signal(r, "r", 4)
+        try:
+            r = np.broadcast_to(r, batch + (4,))
+        except ValueError:
+            raise PIDError(f"r of shape {r.shape} does not fit the batch {batch}") from None
+        g = self.gains
+        s = self._sv.step(y)
+        self.last_state = s
+        phi, theta, psi = y[..., 3], y[..., 4], y[..., 5]
+        v1, v2, v3 = s[..., 6], s[..., 7], s[..., 8]
+
+        # Position PI in the earth frame (eq. 10.3), integrator output i[k].
+        e = np.empty(batch + (4,))
+        e[..., :3] = r[..., :3] - y[..., :3]
+        e[..., 3] = wrap_angle(r[..., 3] - psi)
+        i = self._i
+        vx = g.kp_x * e[..., 0] + g.ki_x * i[..., 0]
+        vy = g.kp_y * e[..., 1] + g.ki_y * i[..., 1]
+        vz = g.kp_z * e[..., 2] + g.ki_z * i[..., 2]
+        # Into the body frame by the yaw rotation C_z(psi) (ch. 10.1, eq. 3.3); z unchanged.
+        c, sn = np.cos(psi), np.sin(psi)
+        v1_ref = c * vx + sn * vy
+        v2_ref = -sn * vx + c * vy
+        # Velocity P with the subtraction K (eq. 10.2). Pitch: v1_dot = -g theta (eq. 7.8),
+        # so the pitch reference has the opposite sign; roll: v2_dot = +g phi (eq. 7.9).
+        theta_ref = -(v1_ref - g.K * v1)
+        phi_ref = v2_ref - g.K * v2
+        u = np.empty(batch + (4,))
+        u[..., 0] = g.kp_phi * (phi_ref - phi)          # eq. 10.1
+        u[..., 1] = g.kp_theta * (theta_ref - theta)    # eq. 10.1 for pitch
+        # z down, larger S_col = less thrust = more downward F_z: S_col rises with v3_ref - v3.
+        u[..., 2] = self._u_hover + g.kp_vz * (vz - v3)
+        u[..., 3] = g.kp_psi * e[..., 3] + g.ki_psi * i[..., 3]
+        self._i = i + g.T * e                           # forward Euler
+        return np.clip(u, -g.limit, g.limit)
+
+
+# --- linearised analysis -----------------------------------------------------------------
+
+def _check_same_T(gains: PIDGains, p: Parameters) -> None:
+    if not math.isclose(gains.T, p.T, rel_tol=1e-12):
+        raise PIDError(f"gains.T = {gains.T} s and params.T = {p.T} s differ; the linear "
+                       "loop needs one sample time")
+
+
+def pid_velocity_filter(gains: PIDGains | None = None) -> ct.TransferFunction:
+    """Backward difference times Butterworth, position [m] -> filtered velocity [m/s]:
+    ``H_bw(z) (z - 1) / (T z)`` (discrete, dt = T)."""
+    gains = gains or PIDGains()
+    b, a = pid_butterworth(gains)
+    num = np.polymul(b, [1.0, -1.0]) / gains.T
+    den = np.polymul(a, [1.0, 0.0])
+    return ct.tf(num, den, dt=gains.T, inputs="p", outputs="v", name="velocity_filter")
+
+
+def _pid_blocks(gains: PIDGains, p: Parameters, with_reference: bool) -> ct.StateSpace:
+    g, T = gains, gains.T
+    _check_same_T(gains, p)
+    slope = float(forces.thrust_slope(forces.hover_stick(p), p))   # N per stick unit, < 0
+    blocks = []
+    for ax, vel in (("x", "v1"), ("y", "v2"), ("z", "v3")):
+        blocks.append(ct.ss(pid_velocity_filter(g), inputs=ax, outputs=vel,
+                            name=f"diff_butter_{ax}"))
+    for ax in ("x", "y", "z", "psi"):
+        ref = [f"{ax}_ref"] if with_reference else []
+        blocks.append(ct.summing_junction(ref + [f"-{ax}"], f"e_{ax}", name=f"err_{ax}"))
+        blocks.append(ct.ss(ct.tf([T], [1.0, -1.0], dt=T), inputs=f"e_{ax}",
+                            outputs=f"i_{ax}", name=f"int_{ax}"))
+    # The static part of the cascade at hover (psi = 0: C_z = I, bC_e = I, bH_e = I).
+    inputs = ["e_x", "e_y", "e_z", "e_psi", "i_x", "i_y", "i_z", "i_psi",
+              "v1", "v2", "v3", "phi", "theta"]
+    col = {n: k for k, n in enumerate(inputs)}
+    D = np.zeros((4, len(inputs)))
+    D[0, col["e_y"]], D[0, col["i_y"]] = g.kp_phi * g.kp_y, g.kp_phi * g.ki_y
+    D[0, col["v2"]], D[0, col["phi"]] = -g.kp_phi * g.K, -g.kp_phi
+    D[1, col["e_x"]], D[1, col["i_x"]] = -g.kp_theta * g.kp_x, -g.kp_theta * g.ki_x
+    D[1, col["v1"]], D[1, col["theta"]] = g.kp_theta * g.K, -g.kp_theta
+    fz = -slope * g.kp_vz                     # dF_z / d(v3_ref - v3) [N per m/s], > 0
+    D[2, col["e_z"]], D[2, col["i_z"]], D[2, col["v3"]] = fz * g.kp_z, fz * g.ki_z, -fz
+    D[3, col["e_psi"]], D[3, col["i_psi"]] = g.kp_psi, g.ki_psi
+    blocks.append(ct.ss([], [], [], D, dt=T, inputs=inputs, outputs=list(linear.INPUT_NAMES),
+                        name="cascade"))
+    inplist = list(PID_MEASUREMENTS) + (list(PID_REFERENCES) if with_reference else [])
+    return ct.interconnect(blocks, inplist=inplist, outlist=list(linear.INPUT_NAMES),
+                           inputs=inplist, outputs=list(linear.INPUT_NAMES), name="pid",
+                           dt=T)
+
+
+def pid_lti(gains: PIDGains | None = None, params: Parameters | None = None) -> ct.StateSpace:
+    """`PIDController` linearised at hover (psi = 0) as a discrete state space (dt = T).
+
+    Inputs ``[x, y, z, phi, theta, psi, x_ref, y_ref, z_ref, psi_ref]``, outputs
+    ``[S_phi, S_theta, F_z, S_psi]`` — the collective as the force deviation ``F_z`` [N] of
+    the linear plant, ``F_z = -thrust_slope(S_hover) (S_col - S_hover)``. 13 states: per
+    position axis the backward difference and the two Butterworth states (3 x 3), and the
+    x, y, z, psi integrators. The Euler-rate branch of the state-vector block is left out:
+    with Kd = 0 it does not reach the output. Saturation is not modelled.
+    """
+    return _pid_blocks(gains or PIDGains(), params or Parameters(), with_reference=True)
+
+
+def pid_closed_loop(gains: PIDGains | None = None, params: Parameters | None = None
+                    ) -> ct.StateSpace:
+    """Linear discrete closed loop ``linear.discrete(p)`` + `pid_lti`, from
+    ``[x_ref, y_ref, z_ref, psi_ref]`` to ``[x, y, z, phi, theta, psi]`` (15 + 13 states)."""
+    gains, p = gains or PIDGains(), params or Parameters()
+    plant, ctrl = linear.discrete(p), pid_lti(gains, p)
+    return ct.interconnect([plant, ctrl], inplist=list(PID_REFERENCES),
+                           outlist=list(linear.OUTPUT_NAMES), inputs=list(PID_REFERENCES),
+                           outputs=list(linear.OUTPUT_NAMES), name="pid_closed_loop")
+
+
+def _structural_reduce(sys: ct.StateSpace) -> ct.StateSpace:
+    """`sys` restricted to the states that the input reaches and that reach the output
+    through non-zero entries of A, B, C. The transfer function is unchanged exactly: every
+    term of ``C A^k B`` is a product along such a path."""
+    A, B, C = (np.asarray(M) for M in (sys.A, sys.B, sys.C))
+    step = A != 0                                   # step[j, i]: state i drives state j
+
+    def closure(start: np.ndarray, forward: bool) -> np.ndarray:
+        seen = start.copy()
+        while True:
+            grown = seen | ((step if forward else step.T) @ seen > 0)
+            if (grown == seen).all():
+                return seen
+            seen = grown
+
+    keep = np.flatnonzero(closure(np.any(B != 0, axis=1), True)
+                          & closure(np.any(C != 0, axis=0), False))
+    labels = [sys.state_labels[k] for k in keep]
+    return ct.ss(A[np.ix_(keep, keep)], B[keep], C[:, keep], sys.D, sys.dt,
+                 inputs=sys.input_labels, outputs=sys.output_labels, states=labels,
+                 name=sys.name)
+
+
+def pid_broken_loop(inp: str, gains: PIDGains | None = None,
+                    params: Parameters | None = None, reduce: bool = True) -> ct.StateSpace:
+    """Loop transfer ``L`` broken at plant input `inp` (one of ``S_phi, S_theta, F_z,
+    S_psi``), the other three loops closed, references zero.
+
+    With the path ``G`` from the injected plant input to the controller's output at the
+    same place, closing the loop is ``u_in = u_out = G u_in``, i.e. unity *negative*
+    feedback around ``L = -G`` — the convention of `linear.margins`. At hover the axes
+    are decoupled, so most of the 28 states do not reach the channel; `reduce` keeps only
+    the states on a path from the input to the output (`_structural_reduce`: exact, no
+    tolerance, unlike ``control.minreal``, which with its default ``tol`` removes nothing
+    here; tests check the margins equal to the full loop's).
+    """
+    gains, p = gains or PIDGains(), params or Parameters()
+    if inp not in linear.INPUT_NAMES:
+        raise PIDError(f"inp must be one of {linear.INPUT_NAMES}, got {inp!r}")
+    plant = linear.discrete(p)
+    names = [f"{n}_in" if n == inp else n for n in linear.INPUT_NAMES]
+    plant = ct.ss(plant.A, plant.B, plant.C, plant.D, plant.dt, inputs=names,
+                  outputs=list(linear.OUTPUT_NAMES), name="plant")
+    ctrl = _pid_blocks(gains, p, with_reference=False)
+    G = ct.interconnect([plant, ctrl], inplist=[f"{inp}_in"], outlist=[inp],
+                        inputs=[f"{inp}_in"], outputs=[inp])
+    L = ct.ss(G.A, G.B, -G.C, -G.D, G.dt, inputs=inp, outputs=inp, name=f"L_{inp}")
+    return _structural_reduce(L) if reduce else L
+
+
+@dataclass(frozen=True)
+class PIDLoopMargins:
+    """Margins of the loop broken at plant input `input` (others closed).
+
+    `phase_margin` [deg] at `w_gc` [rad/s] and `margins` are `linear.margins`. The cascade
+    loops are conditionally stable (the outer integrators give low-frequency phase below
+    -180 deg), so there are two gain margins: `gain_up` (factor the loop gain may grow by,
+    ``inf`` if unbounded) and `gain_down` (factor it may shrink to, 0 if unbounded), at the
+    phase crossovers `w_up`, `w_down` [rad/s]; both from every crossing of the negative real
+    axis found on the same scan. ``linear.margins`` keeps the crossing with the smallest
+    ``1 / |L|``, which for these loops is `gain_down`.
+    """
+
+    input: str
+    gain_up: float
+    w_up: float
+    gain_down: float
+    w_down: float
+    phase_margin: float
+    w_gc: float
+    margins: linear.Margins
+
+
+def _negative_real_crossings(loop: ct.LTI, points: int = 20000) -> list[tuple[float, float]]:
+    """``(w, Re L)`` at every crossing of the negative real axis, ``w`` in (1e-3, pi/T)."""
+    from scipy.optimize import brentq
+
+    w = np.geomspace(1e-3, 0.999999 * np.pi / loop.dt, points)
+    H = linear.frequency_response(loop, w)
+    out = []
+    for k in np.flatnonzero(np.diff(np.sign(H.imag)) != 0):
+        if H.real[k] >= 0 and H.real[k + 1] >= 0:
+            continue
+        wk = brentq(lambda x: linear.frequency_response(loop, np.array([x]))[0].imag,
+                    w[k], w[k + 1], xtol=1e-12)
+        re = float(linear.frequency_response(loop, np.array([wk]))[0].real)
+        if re < 0:
+            out.append((float(wk), re))
+    return out
+
+
+def pid_loop_margins(gains: PIDGains | None = None, params: Parameters | None = None,
+                     reduce: bool = True) -> dict[str, PIDLoopMargins]:
+    """Loop-at-a-time margins at each plant input ``S_phi, S_theta, F_z, S_psi``
+    (`pid_broken_loop`, `linear.margins`, and the gain margins both ways)."""
+    out = {}
+    for inp in linear.INPUT_NAMES:
+        loop = pid_broken_loop(inp, gains, params, reduce=reduce)
+        m = linear.margins(loop)
+        crossings = _negative_real_crossings(loop)
+        up = [(1.0 / abs(re), w) for w, re in crossings if abs(re) < 1]
+        down = [(1.0 / abs(re), w) for w, re in crossings if abs(re) > 1]
+        g_up, w_up = min(up) if up else (np.inf, np.nan)
+        g_down, w_down = max(down) if down else (0.0, np.nan)
+        out[inp] = PIDLoopMargins(inp, float(g_up), float(w_up), float(g_down), float(w_down),
+                                  m.phase_margin, m.w_gc, m)
+    return out
