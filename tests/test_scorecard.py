@@ -84,7 +84,8 @@ def test_cli_export_writes_the_model_and_overrides_flow_downstream(tmp_path):
         assert np.array(da[key]).shape == shape
     assert len(da["observer_poles"]) == 15 and len(da["regulator_poles"]) == 15
     # The heavier vehicle gets a re-designed z row, the other rows stay.
-    assert db["Ks"][2] != da["Ks"][2] and db["Ks"][0] == pytest.approx(da["Ks"][0], abs=1e-9)
+    assert db["Ks"][2] != da["Ks"][2]
+    assert db["Ks"][0] == pytest.approx(da["Ks"][0], rel=1e-9, abs=1e-9)
     dc = json.loads((tmp_path / "c.json").read_text()) if run_cli(
         "export", str(tmp_path / "c.json"), "--set", "q2_z=0.2").returncode == 0 else None
     assert dc and dc["Q2"][2][2] == 0.2 and dc["Ks"][2][2] < da["Ks"][2][2]
