@@ -515,9 +515,8 @@ class PIDLoopMargins:
     loops are conditionally stable (the outer integrators give low-frequency phase below
     -180 deg), so there are two gain margins: `gain_up` (factor the loop gain may grow by,
     ``inf`` if unbounded) and `gain_down` (factor it may shrink to, 0 if unbounded), at the
-    phase crossovers `w_up`, `w_down` [rad/s]; both from every crossing of the negative real
-    axis found on the same scan. ``linear.margins`` keeps the crossing with the smallest
-    ``1 / |L|``, which for these loops is `gain_down`.
+    phase crossovers `w_up`, `w_down` [rad/s] (`linear.margins`' `gain_margin` and
+    `lower_gain_margin`).
     """
 
     input: str
@@ -530,24 +529,6 @@ class PIDLoopMargins:
     margins: linear.Margins
 
 
-def _negative_real_crossings(loop: ct.LTI, points: int = 20000) -> list[tuple[float, float]]:
-    """``(w, Re L)`` at every crossing of the negative real axis, ``w`` in (1e-3, pi/T)."""
-    from scipy.optimize import brentq
-
-    w = np.geomspace(1e-3, 0.999999 * np.pi / loop.dt, points)
-    H = linear.frequency_response(loop, w)
-    out = []
-    for k in np.flatnonzero(np.diff(np.sign(H.imag)) != 0):
-        if H.real[k] >= 0 and H.real[k + 1] >= 0:
-            continue
-        wk = brentq(lambda x: linear.frequency_response(loop, np.array([x]))[0].imag,
-                    w[k], w[k + 1], xtol=1e-12)
-        re = float(linear.frequency_response(loop, np.array([wk]))[0].real)
-        if re < 0:
-            out.append((float(wk), re))
-    return out
-
-
 def pid_loop_margins(gains: PIDGains | None = None, params: Parameters | None = None,
                      reduce: bool = True) -> dict[str, PIDLoopMargins]:
     """Loop-at-a-time margins at each plant input ``S_phi, S_theta, F_z, S_psi``
@@ -556,11 +537,6 @@ def pid_loop_margins(gains: PIDGains | None = None, params: Parameters | None = 
     for inp in linear.INPUT_NAMES:
         loop = pid_broken_loop(inp, gains, params, reduce=reduce)
         m = linear.margins(loop)
-        crossings = _negative_real_crossings(loop)
-        up = [(1.0 / abs(re), w) for w, re in crossings if abs(re) < 1]
-        down = [(1.0 / abs(re), w) for w, re in crossings if abs(re) > 1]
-        g_up, w_up = min(up) if up else (np.inf, np.nan)
-        g_down, w_down = max(down) if down else (0.0, np.nan)
-        out[inp] = PIDLoopMargins(inp, float(g_up), float(w_up), float(g_down), float(w_down),
-                                  m.phase_margin, m.w_gc, m)
+        out[inp] = PIDLoopMargins(inp, m.gain_margin, m.w_pc, m.lower_gain_margin,
+                                  m.w_pc_lower, m.phase_margin, m.w_gc, m)
     return out

@@ -145,13 +145,18 @@ def frequency_response(sys: ct.LTI, omega: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Margins:
-    """Unity-feedback stability margins of a SISO loop: gain margin [-] at the phase
-    crossover `w_pc` [rad/s], phase margin [deg] at the gain crossover `w_gc` [rad/s]."""
+    """Unity-feedback stability margins of a SISO loop: gain margin [-] (the smallest
+    factor > 1 that destabilises) at the phase crossover `w_pc` [rad/s], phase margin [deg]
+    at the gain crossover `w_gc` [rad/s]. A conditionally stable loop also has a
+    `lower_gain_margin` (the largest factor < 1 that destabilises, at `w_pc_lower`); 0 when
+    no reduction of the gain destabilises."""
 
     gain_margin: float
     phase_margin: float
     w_pc: float
     w_gc: float
+    lower_gain_margin: float = 0.0
+    w_pc_lower: float = float("nan")
 
 
 def margins(loop: ct.LTI, w_min: float = 1e-3, w_max: float | None = None,
@@ -194,14 +199,21 @@ def margins(loop: ct.LTI, w_min: float = 1e-3, w_max: float | None = None,
         if abs(margin) < abs(pm):
             pm, w_gc = margin, wk
     gm, w_pc = np.inf, np.nan
+    gm_low, w_pc_low = 0.0, np.nan
     for k in np.flatnonzero(np.diff(np.sign(H.imag)) != 0):
         if H.real[k] >= 0 and H.real[k + 1] >= 0:
             continue  # crossing of the positive real axis: not a phase crossover
         wk = brentq(imag, w[k], w[k + 1], xtol=1e-12)
         re = at(wk).real
-        if re < 0 and 1.0 / abs(re) < gm:
-            gm, w_pc = 1.0 / abs(re), wk
-    return Margins(float(gm), float(pm), float(w_pc), float(w_gc))
+        if re >= 0:
+            continue
+        factor = 1.0 / abs(re)
+        if factor >= 1.0 and factor < gm:
+            gm, w_pc = factor, wk
+        elif factor < 1.0 and factor > gm_low:
+            gm_low, w_pc_low = factor, wk
+    return Margins(float(gm), float(pm), float(w_pc), float(w_gc), float(gm_low),
+                   float(w_pc_low))
 
 
 def phase_at(sys: ct.LTI, omega: float) -> float:

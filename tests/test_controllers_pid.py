@@ -357,6 +357,6 @@ def test_attitude_loops_are_conditionally_stable(loop_margins):
     # The outer PI loops make the roll/pitch loops unstable if their gain falls enough.
     for inp in ("S_phi", "S_theta"):
         assert 0.2 < loop_margins[inp].gain_down < 0.6
-        assert loop_margins[inp].margins.gain_margin == loop_margins[inp].gain_down
+        assert loop_margins[inp].margins.lower_gain_margin == loop_margins[inp].gain_down
     for inp in ("F_z", "S_psi"):
         assert loop_margins[inp].gain_down == 0.0

@@ -99,3 +99,13 @@ def test_mass_override_changes_the_vertical_channel_only():
     mask = np.ones(15, bool)
     mask[[i, linear.STATE_NAMES.index("z")]] = False
     np.testing.assert_array_equal(a.A[np.ix_(mask, mask)], b.A[np.ix_(mask, mask)])
+
+
+def test_conditionally_stable_loop_reports_both_gain_margins():
+    # L = k (s + 1)^2 / s^3: stable only for k above a limit, so its margin is a reduction.
+    # Closed loop s^3 + k s^2 + 2 k s + k: stable for k > 0.5, hence lower margin 0.5 / k.
+    k = 2.0
+    m = linear.margins(ct.tf([k, 2 * k, k], [1, 0, 0, 0]), w_min=1e-3, w_max=1e3)
+    assert np.isinf(m.gain_margin)
+    assert m.lower_gain_margin == pytest.approx(0.5 / k, rel=1e-6)
+    assert m.w_pc_lower == pytest.approx(1.0, rel=1e-6)
