@@ -92,10 +92,10 @@ FLIGHT_PHASE_LAG_PID = {"x": 60.0, "y": 60.0, "z": 90.0}
 SINE_FREQUENCY = np.pi / 4
 
 #: Grid of `quadmodel.linear.margins` for the 34-state loops (its default 20000 points take
-#: ~1 s per loop here); the tests check the result against a 10^6-point scan.
-LOOP_POINTS = 4000
+#: ~1 s per loop here); the tests check the results against dense independent scans.
+LOOP_POINTS = 2500
 #: Grid of the disk margins and sensitivity peaks (maxima refined afterwards).
-GRID_POINTS = 3000
+GRID_POINTS = 2000
 
 
 class ClosedLoopError(ValueError):
