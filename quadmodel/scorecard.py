@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from quadmodel import calibration, forces, linear, lq
+from quadmodel import calibration, closedloop, forces, linear, lq
 from quadmodel.parameters import Parameters
 
 DATA = Path(__file__).resolve().parent.parent / "data"
@@ -286,6 +286,48 @@ def _printed_L_poles(p: Parameters) -> Computed:
     return Computed(_real_if_close(np.linalg.eigvals(disc.A - L @ disc.C)))
 
 
+# --- ch. 13 -------------------------------------------------------------------------------
+
+def _cl_margin(axis: str, kind: str) -> Callable[[Parameters], Computed]:
+    """The report's 'margins': of the closed loop r -> y itself, integrator as printed."""
+    def compute(p: Parameters) -> Computed:
+        m = closedloop.margins(p, None, "printed", axis, "closed-loop")
+        return Computed(m.phase_margin if kind == "pm" else closedloop.db(m.gain_margin))
+    return compute
+
+
+def _cutoff(p: Parameters) -> Computed:
+    return Computed([closedloop.bandwidth(closedloop.tracking(p, None, "printed", a))
+                     for a in ("x", "y", "z")])
+
+
+def _initial_phase(p: Parameters) -> Computed:
+    loop = closedloop.tracking(p, None, "printed", "x")
+    return Computed(float(np.degrees(np.angle(
+        linear.frequency_response(loop, np.array([1e-3]))[0]))))
+
+
+def _poles_outside(p: Parameters) -> Computed:
+    poles = closedloop.closed_loop(p, None, "printed").poles()
+    return Computed(int(np.sum(np.abs(poles) >= 1)))
+
+
+def _zeros_outside(p: Parameters) -> Computed:
+    zeros = np.concatenate([closedloop.channel_zeros(p, None, "printed", a)
+                            for a in ("x", "y", "z")])
+    return Computed(closedloop.count_zeros(zeros).outside_unit_circle)
+
+
+def _far_zero(p: Parameters) -> Computed:
+    return Computed(float(closedloop.count_zeros(
+        closedloop.mimo_zeros(p, None, "printed")).farthest.real))
+
+
+def _phase_lag(p: Parameters) -> Computed:
+    return Computed([closedloop.phase_lag(closedloop.tracking(p, None, "intended", a))
+                     for a in ("x", "y", "z")])
+
+
 COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
     "table-A.1-delta-mass": _delta_mass,
     "eq-A.4-a3": _thrust_coefficient(0),
@@ -314,6 +356,18 @@ COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
     "eq-11.55-Kr": _kr,
     "eq-11.31-observer-poles": _observer_poles,
     "eq-11.32-L": _printed_L_poles,
+    "eq-13.13-pm-x": _cl_margin("x", "pm"),
+    "eq-13.14-pm-y": _cl_margin("y", "pm"),
+    "eq-13.15-pm-z": _cl_margin("z", "pm"),
+    "eq-13.16-gm-x": _cl_margin("x", "gm"),
+    "eq-13.17-gm-y": _cl_margin("y", "gm"),
+    "eq-13.18-gm-z": _cl_margin("z", "gm"),
+    "fig-13.2-cutoff": _cutoff,
+    "fig-13.2-initial-phase": _initial_phase,
+    "fig-13.3-poles-outside": _poles_outside,
+    "fig-13.3-zeros-outside": _zeros_outside,
+    "fig-13.3-far-zero": _far_zero,
+    "ch-14.3-lq-phase-lag": _phase_lag,
 }
 
 
