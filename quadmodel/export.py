@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadmodel import linear, lq
+from quadmodel import closedloop, linear, lq
 from quadmodel.parameters import Parameters
 
 
@@ -29,7 +29,8 @@ def _complex_list(values: np.ndarray) -> list:
 def model_document(p: Parameters | None = None) -> dict:
     """Parameters, continuous ``A, B, C`` (eq. 7.21-7.22), discrete ``Phi, Gamma, H``
     (eq. 7.31-7.35, ZOH at ``T``), the state, input and output names, and the ch. 11
-    design: ``Ks, Kr, Ki, L``, the weights ``Q1e, Q2``, observer and regulator poles."""
+    design: ``Ks, Kr, Ki, L``, the weights ``Q1e, Q2``, observer and regulator poles, and
+    the poles of the ch. 13 closed loop (plant, observer, forward-Euler integrator)."""
     p = p or Parameters()
     cont = linear.continuous(p)
     disc = linear.discrete(p)
@@ -49,4 +50,5 @@ def model_document(p: Parameters | None = None) -> dict:
         "L": _matrix(d.L, "L"),
         "observer_poles": _complex_list(d.observer_poles),
         "regulator_poles": _complex_list(d.regulator_poles),
+        "closed_loop_poles": _complex_list(closedloop.closed_loop(p, d, "intended").poles()),
     }

@@ -83,6 +83,7 @@ def test_cli_export_writes_the_model_and_overrides_flow_downstream(tmp_path):
                        ("Q1e", (6, 6)), ("Q2", (4, 4))):
         assert np.array(da[key]).shape == shape
     assert len(da["observer_poles"]) == 15 and len(da["regulator_poles"]) == 15
+    assert len(da["closed_loop_poles"]) == 34  # plant, observer, four integrators
     # The heavier vehicle gets a re-designed z row, the other rows stay.
     assert db["Ks"][2] != da["Ks"][2]
     assert db["Ks"][0] == pytest.approx(da["Ks"][0], rel=1e-9, abs=1e-9)
