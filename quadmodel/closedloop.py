@@ -307,19 +307,23 @@ def _controller_pieces(b: Blocks):
     return A0, Bu, By, Cu, Cy
 
 
+def _break_at(names: tuple[str, ...], channel: str) -> tuple[np.ndarray, np.ndarray]:
+    """Selector ``e`` of `channel` among `names` and the projection closing all the others."""
+    if channel not in names:
+        raise ClosedLoopError(f"channel must be one of {names}, got {channel!r}")
+    e = np.zeros((len(names), 1))
+    e[names.index(channel)] = 1.0
+    return e, np.eye(len(names)) - e @ e.T
+
+
 def loop_at_input(p: Parameters | None = None, design: lq.Design | None = None,
                   integrator: str = "intended", channel: str = "S_theta", **kw
                   ) -> ct.StateSpace:
     """Loop-at-a-time ``L_j`` broken at plant input `channel`, the other inputs closed:
     ``L_j = -(u_c,j / u_p,j)`` (negative feedback convention)."""
-    if channel not in linear.INPUT_NAMES:
-        raise ClosedLoopError(f"channel must be one of {linear.INPUT_NAMES}, got {channel!r}")
+    e, closed = _break_at(linear.INPUT_NAMES, channel)
     b = blocks(p, design, integrator, **kw)
     A0, Bu, By, Cu, Cy = _controller_pieces(b)
-    j = linear.INPUT_NAMES.index(channel)
-    e = np.zeros((len(linear.INPUT_NAMES), 1))
-    e[j] = 1.0
-    closed = np.eye(len(linear.INPUT_NAMES)) - e @ e.T
     A = A0 + By @ Cy + Bu @ closed @ Cu      # all measurements connected
     return ct.ss(A, Bu @ e, -e.T @ Cu, 0, b.T, inputs=[f"{channel}_plant"],
                  outputs=[f"{channel}_controller"], name=f"L_{channel}")
@@ -329,14 +333,9 @@ def loop_at_output(p: Parameters | None = None, design: lq.Design | None = None,
                    integrator: str = "intended", channel: str = "x", **kw) -> ct.StateSpace:
     """Loop-at-a-time broken at the measurement `channel`, the other measurements closed:
     ``L_i = -(y_i / y_m,i)``."""
-    if channel not in linear.OUTPUT_NAMES:
-        raise ClosedLoopError(f"channel must be one of {linear.OUTPUT_NAMES}, got {channel!r}")
+    e, closed = _break_at(linear.OUTPUT_NAMES, channel)
     b = blocks(p, design, integrator, **kw)
     A0, Bu, By, Cu, Cy = _controller_pieces(b)
-    i = linear.OUTPUT_NAMES.index(channel)
-    e = np.zeros((len(linear.OUTPUT_NAMES), 1))
-    e[i] = 1.0
-    closed = np.eye(len(linear.OUTPUT_NAMES)) - e @ e.T
     A = A0 + Bu @ Cu + By @ closed @ Cy      # all plant inputs connected
     return ct.ss(A, By @ e, -e.T @ Cy, 0, b.T, inputs=[f"{channel}_measured"],
                  outputs=[channel], name=f"L_{channel}_out")
