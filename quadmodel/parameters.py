@@ -17,8 +17,10 @@ class ParameterError(ValueError):
     """An unknown parameter name or a value the model cannot use."""
 
 
-def _p(default: float, unit: str, source: str, *, positive: bool = False) -> Any:
-    return field(default=default, metadata={"unit": unit, "source": source, "positive": positive})
+def _p(default: float, unit: str, source: str, *, positive: bool = False,
+       nonnegative: bool = False) -> Any:
+    return field(default=default, metadata={"unit": unit, "source": source, "positive": positive,
+                                            "nonnegative": nonnegative})
 
 
 @dataclass(frozen=True)
@@ -67,10 +69,10 @@ class Parameters:
     vicon_variance: float = _p(0.002, "m^2 or rad^2", "ch. 5.2")
 
     # LQ design of ch. 11. Q1e (eq. 11.54) weights the x, y, z, psi errors (phi, theta: 0).
-    q1e_x: float = _p(7.0, "1/m^2", "eq. 11.54")
-    q1e_y: float = _p(7.0, "1/m^2", "eq. 11.54")
-    q1e_z: float = _p(1.0, "1/m^2", "eq. 11.54")
-    q1e_psi: float = _p(5.0, "1/rad^2", "eq. 11.54")
+    q1e_x: float = _p(7.0, "1/m^2", "eq. 11.54", nonnegative=True)
+    q1e_y: float = _p(7.0, "1/m^2", "eq. 11.54", nonnegative=True)
+    q1e_z: float = _p(1.0, "1/m^2", "eq. 11.54", nonnegative=True)
+    q1e_psi: float = _p(5.0, "1/rad^2", "eq. 11.54", nonnegative=True)
     # Q2 is not printed: recovered from the printed gains eq. 11.56 by inverse LQ
     # (quadmodel.lq.fit_input_weights, notebook 11).
     q2_phi: float = _p(0.0015069, "1/stick^2", "recovered from eq. 11.56 (notebook 11)",
@@ -82,9 +84,9 @@ class Parameters:
     q2_psi: float = _p(0.00050284, "1/stick^2", "recovered from eq. 11.56 (notebook 11)",
                        positive=True)
     # Hand-tuned integral gains, eq. 11.71 (with Q1i = 0, ch. 11.5.1).
-    ki_xy: float = _p(1.5, "stick/(m s)", "eq. 11.71")
-    ki_z: float = _p(2.0, "N/(m s)", "eq. 11.71")
-    ki_psi: float = _p(0.6, "stick/(rad s)", "eq. 11.71")
+    ki_xy: float = _p(1.5, "stick/(m s)", "eq. 11.71", nonnegative=True)
+    ki_z: float = _p(2.0, "N/(m s)", "eq. 11.71", nonnegative=True)
+    ki_psi: float = _p(0.6, "stick/(rad s)", "eq. 11.71", nonnegative=True)
     # Observer speed of Algorithm 2: poles p_scale times faster than the fastest plant pole.
     p_scale: float = _p(4.0, "-", "Algorithm 2", positive=True)
 
@@ -102,6 +104,9 @@ class Parameters:
             if f.metadata["positive"] and value <= 0:
                 raise ParameterError(
                     f"parameter {f.name!r} must be > 0 ({f.metadata['unit']}), got {value!r}")
+            if f.metadata["nonnegative"] and value < 0:
+                raise ParameterError(
+                    f"parameter {f.name!r} must be >= 0 ({f.metadata['unit']}), got {value!r}")
 
     def replace(self, **changes: float) -> "Parameters":
         """A copy with some values changed; unknown names raise `ParameterError`."""

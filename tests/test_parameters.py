@@ -27,6 +27,9 @@ def test_overrides_return_a_new_object_and_leave_the_base_alone():
     ({"T": "0"}, "must be > 0"),
     ({"g": "nan"}, "must be finite"),
     ({"If": "inf"}, "must be finite"),
+    ({"q1e_x": "-1"}, "must be >= 0"),
+    ({"ki_z": "-2"}, "must be >= 0"),
+    ({"q2_z": "0"}, "must be > 0"),
 ])
 def test_bad_overrides_name_the_problem(overrides, message):
     with pytest.raises(ParameterError, match=message):
