@@ -216,6 +216,7 @@ class Fit:
     delay: int
     residuals: np.ndarray
     y_model: np.ndarray
+    u: np.ndarray
 
     @property
     def dc_gain(self) -> float:
@@ -304,7 +305,7 @@ def fit_oe(u, y, T: float = 1.0 / RATE_HZ, order: int = 2, delay: int = 0) -> Fi
     y_model = simulate_tf(b0, tuple(den), u, T, delay)
     poles = tuple(np.roots(np.concatenate([[1.0], den])))
     return Fit(order, params, stderr, ci, poles, fit_percent(y[order:], y_model[order:]),
-               delay, r, y_model)
+               delay, r, y_model, u.copy())
 
 
 @dataclass(frozen=True)
@@ -335,3 +336,45 @@ def residual_tests(residuals, u, max_lag: int = 25) -> ResidualTests:
     return ResidualTests(bool(np.all(np.abs(auto) <= band)),
                          bool(np.all(np.abs(cross) <= band)),
                          float(np.max(np.abs(auto))), float(np.max(np.abs(cross))), float(band))
+
+
+AXIS_STICK = {"roll": ("S_phi", "w_phi"), "pitch": ("S_theta", "w_theta"),
+              "yaw": ("S_psi", "w_psi")}
+
+
+def identify(log: pd.DataFrame, axis: str = "roll", start: float | None = None,
+             stop: float | None = None, order: int = 2, delay: int = 0,
+             repair: bool = True) -> Fit:
+    """The whole pipeline for one axis: validate, repair dropouts, body rates (zero-phase
+    25-Hz filter), then `fit_oe` of stick -> body rate on ``[start, stop)`` seconds from the
+    log's first sample."""
+    if axis not in AXIS_STICK:
+        raise LogError(f"axis must be one of {list(AXIS_STICK)}, got {axis!r}")
+    log = validate_log(log)
+    if repair:
+        log = repair_dropouts(log)
+    rates = body_rates(log)
+    t = log["t"].to_numpy() - log["t"].iloc[0]
+    keep = np.ones(len(t), dtype=bool)
+    if start is not None:
+        keep &= t >= start
+    if stop is not None:
+        keep &= t < stop
+    if keep.sum() < 200:
+        raise LogError(f"segment [{start}, {stop}) s has {int(keep.sum())} samples; "
+                       "choose at least 2 s")
+    stick, rate = AXIS_STICK[axis]
+    T = float(np.median(np.diff(log["t"].to_numpy())))
+    return fit_oe(log[stick].to_numpy()[keep], rates[rate].to_numpy()[keep], T, order, delay)
+
+
+def summary(fit: Fit, axis: str) -> dict:
+    """A JSON-ready summary of a fit: parameters, standard errors, intervals, poles,
+    natural frequency, damping, DC gain, fit % and the residual tests."""
+    tests = residual_tests(fit.residuals, fit.u[fit.order:])
+    return {"axis": axis, "order": fit.order, "params": fit.params, "stderr": fit.stderr,
+            "ci95": {k: list(v) for k, v in fit.ci95.items()},
+            "poles": [{"re": float(np.real(p)), "im": float(np.imag(p))} for p in fit.poles],
+            "natural_frequency": fit.natural_frequency, "damping": fit.damping,
+            "dc_gain": fit.dc_gain, "fit_percent": fit.fit_percent, "delay": fit.delay,
+            "residuals_white": tests.white, "residuals_independent": tests.independent}

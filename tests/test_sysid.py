@@ -143,3 +143,44 @@ def test_fit_rejects_unusable_data():
         sysid.fit_oe(np.ones(1000), np.zeros(1000), T)
     with pytest.raises(sysid.LogError, match="equal length"):
         sysid.fit_oe(np.ones(1000), np.zeros(999), T)
+
+
+def flight_log(seed=5, n=3000):
+    """A roll-only log whose body rate follows eq. 4.4 (level attitude, no yaw)."""
+    rng = np.random.default_rng(seed)
+    u = stick(rng, n)
+    # The roll angle is the ZOH response of H_phi(s) / s, sampled like the Vicon.
+    phi = sysid.simulate_tf(TRUE["b0"], (TRUE["a1"], TRUE["a0"], 0.0), u, T)
+    log = make_log(n, seed)
+    log["phi"], log["theta"], log["psi"] = phi, 0.0, 0.0
+    log["S_phi"], log["S_theta"], log["S_psi"] = u, 0.0, 0.0
+    log.loc[[500, 1700], ["phi", "theta", "psi"]] = 0.0      # two Vicon dropouts
+    return log
+
+
+def test_identify_runs_the_pipeline_with_dropout_repair():
+    log = flight_log()
+    fit = sysid.identify(log, "roll")
+    assert fit.fit_percent > 95
+    assert fit.params["a0"] == pytest.approx(TRUE["a0"], rel=0.05)
+    unrepaired = sysid.identify(log, "roll", repair=False)
+    assert unrepaired.fit_percent < fit.fit_percent - 5
+    with pytest.raises(sysid.LogError, match="segment"):
+        sysid.identify(log, "roll", start=10.0, stop=11.0)
+
+
+def test_cli_identify_prints_json(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    path = tmp_path / "flight.csv"
+    flight_log().to_csv(path, index=False)
+    out = subprocess.run([sys.executable, "-m", "quadmodel", "identify", str(path), "--axis",
+                          "roll", "--json"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data[0]["axis"] == "roll" and {"params", "stderr", "poles", "fit_percent"} <= set(data[0])
+    bad = subprocess.run([sys.executable, "-m", "quadmodel", "identify",
+                          str(tmp_path / "none.csv")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "no log at" in bad.stderr
