@@ -540,3 +540,225 @@ def pid_loop_margins(gains: PIDGains | None = None, params: Parameters | None = 
         out[inp] = PIDLoopMargins(inp, m.gain_margin, m.w_pc, m.lower_gain_margin,
                                   m.w_pc_lower, m.phase_margin, m.w_gc, m)
     return out
+
+
+# --- LQ runtime controller (ch. 11) --------------------------------------------------------
+
+LQ_MEASUREMENTS = PID_MEASUREMENTS
+LQ_REFERENCES = PID_REFERENCES
+LQ_STICKS = PID_STICKS
+#: Columns of the earth-frame (x, y) pair in Ks (states), Kr (references), Ki (integrators).
+_XY = (0, 1)
+
+
+class LQControllerError(ValueError):
+    """Designs, parameters or signals the LQ runtime controller cannot use."""
+
+
+def _lq_signal(value, name: str, n: int) -> np.ndarray:
+    """A float copy of `value` with `n` entries on its last axis, all finite."""
+    try:
+        a = np.array(value, dtype=float)  # a copy: the caller's array is never touched
+    except (TypeError, ValueError):
+        raise LQControllerError(f"{name} must be numeric, got {value!r}") from None
+    if a.ndim == 0 or a.shape[-1] != n:
+        raise LQControllerError(f"{name} must have {n} entries on its last axis, got shape "
+                                f"{a.shape}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        first = np.argwhere(bad)[0].tolist()
+        raise LQControllerError(f"{name} has non-finite value(s), the first at index {first}")
+    return a
+
+
+def _rowwise(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``M @ v`` for each vehicle of the batch ``v`` ``(..., n)``. ``einsum`` without BLAS:
+    each vehicle's result is the same bits whatever the batch size (``v @ M.T`` goes
+    through BLAS, whose rounding depends on the batch shape)."""
+    return np.einsum("ij,...j->...i", M, v)
+
+
+def rotate_xy(v, psi, columns: tuple[int, int] = _XY) -> np.ndarray:
+    """Copy of `v` ``(..., n)`` with the pair at `columns` rotated by ``C_z(psi)`` (eq. 11.72,
+    the upper-left 2x2 block): ``[a, b] -> [c a + s b, -s a + c b]``; `psi` ``(...)``.
+
+    ``lq.yaw_scheduled(K, psi, columns) @ v == K @ rotate_xy(v, psi, columns)``: rotating
+    the vector is the batched, cheaper form of rotating the gain's columns (tested).
+    """
+    v = np.array(v, dtype=float)
+    psi = np.asarray(psi, dtype=float)
+    c, s = np.cos(psi), np.sin(psi)
+    i, j = columns
+    a, b = v[..., i].copy(), v[..., j].copy()
+    v[..., i] = c * a + s * b
+    v[..., j] = -s * a + c * b
+    return v
+
+
+class LQController:
+    """The ch. 11 LQ controller as a runtime object: ``reset(y0)``, then ``step(y, r) -> u``.
+
+    `y` = ``[x, y, z, phi, theta, psi]`` (Vicon, eq. 7.25, m and rad), `r` =
+    ``[x_ref, y_ref, z_ref, psi_ref]``; returns ``[S_phi, S_theta, S_col, S_psi]`` in stick
+    units, each saturated at ``+-limit`` (Table 1.1). Per sample ``k`` (the loop of
+    `quadmodel.closedloop`, eq. 11.26, 11.57 with forward Euler, 11.70):
+
+        u(k)       = -Ks x_hat(k) - Kr r(k) - Ki x_i(k)
+        x_hat(k+1) = Phi x_hat(k) + Gamma u_sat(k) + L (y(k) - H x_hat(k))
+        x_i(k+1)   = x_i(k) + T (r(k) - y(k))        (x, y, z, psi only; ch. 11.5.1)
+
+    ``u(k)`` uses the prediction ``x_hat(k)``, not ``y(k)``: the measurement enters through
+    the observer update, exactly as in `closedloop.closed_loop` (which this reproduces at
+    hover, tested against the nonlinear plant in ``tests/test_simulate.py``).
+
+    Collective: the design's input is the downward body force ``F_z = F_rot + m g`` [N]
+    (eq. 6.20-6.21); the vehicle takes the stick through eq. A.4 linearised at hover,
+    ``F_z = -slope (S_col - S_hover)``, i.e. ``S_col = S_hover - F_z / slope``, with
+    ``S_hover = forces.hover_stick(params)`` and ``slope = forces.thrust_slope(S_hover)``
+    (< 0: more stick, less thrust, more downward force; the convention of `pid_lti`).
+
+    What the observer receives as ``u``: the *saturated* command, i.e. what the plant got,
+    with the collective mapped back to force, ``F_z = -slope (S_col_sat - S_hover)``. Feeding
+    the unsaturated command would make the observer predict motion the vehicle cannot make
+    while a stick is at its limit. Below the limits both are the same.
+
+    Yaw (ch. 11.6), with ``yaw_scheduling=True``: the x-y columns of ``Ks``, ``Kr`` and
+    ``Ki`` are rotated by ``C_z(psi)`` of the *measured* yaw (`lq.yaw_scheduled`, applied as
+    `rotate_xy` on the vectors). The observer, a model linearised at ``psi = 0`` in which
+    ``x_dot = v1``, runs in the same heading frame: its position estimate and the measured
+    position are rotated into the heading frame for the update and the estimate rotated back
+    (at fixed yaw the linearisation in that frame is exactly the ``psi = 0`` one). The report
+    does not say what its observer did; without this, at ``psi != 0`` the estimated body
+    velocities would be earth-frame velocities and the claim of ch. 11.7.2 (responses
+    unchanged at ``psi = 1``) could not hold. ``yaw_scheduling=False`` uses the gains and
+    the observer as designed at ``psi = 0``.
+    Yaw wrapping: the measured yaw is unwrapped against the observer's estimate, and the yaw
+    reference is taken within ``+-pi`` of the measured yaw, so the yaw error (in the
+    integrator and in ``-Ks x_hat - Kr r``) is the wrapped ``psi_ref - psi``.
+
+    There is no anti-windup (the report describes none). Deterministic; arguments are never
+    modified; a leading batch shape ``(B, 6)`` / ``(B, 4)`` runs B independent vehicles
+    (fixed at `reset`).
+    """
+
+    def __init__(self, params: Parameters | None = None, design=None, *,
+                 limit: float = 100.0, yaw_scheduling: bool = True):
+        from quadmodel import lq   # lq does not import this module; keep the import local
+
+        self.params = params or Parameters()
+        if not isinstance(self.params, Parameters):
+            raise LQControllerError(f"params must be a Parameters, got {type(params)!r}")
+        self.design = design if design is not None else lq.design(self.params)
+        disc = linear.discrete(self.params)
+        self.Phi, self.Gamma, self.H = (np.asarray(M, dtype=float)
+                                        for M in (disc.A, disc.B, disc.C))
+        n, k = self.Gamma.shape
+        m = self.H.shape[0]
+        expected = {"Ks": (k, n), "Kr": (k, 4), "Ki": (k, m), "L": (n, m)}
+        for name, shape in expected.items():
+            M = np.asarray(getattr(self.design, name), dtype=float)
+            if M.shape != shape or not np.all(np.isfinite(M)):
+                raise LQControllerError(f"design.{name} must be a finite {shape} matrix, got "
+                                        f"shape {M.shape}")
+        self.Ks = np.asarray(self.design.Ks, dtype=float)
+        self.Kr = np.asarray(self.design.Kr, dtype=float)
+        # Integrators on the referenced outputs x, y, z, psi (closedloop "references").
+        self._ref_rows = [linear.OUTPUT_NAMES.index(o) for o in ("x", "y", "z", "psi")]
+        self.Ki = np.asarray(self.design.Ki, dtype=float)[:, self._ref_rows]
+        self.L = np.asarray(self.design.L, dtype=float)
+        if isinstance(limit, bool) or not np.isfinite(limit) or limit <= 0:
+            raise LQControllerError(f"limit must be a finite number > 0, got {limit!r}")
+        self.limit = float(limit)
+        self.yaw_scheduling = bool(yaw_scheduling)
+        self.T = float(self.params.T)
+        self.s_hover = float(forces.hover_stick(self.params))
+        self.slope = float(forces.thrust_slope(self.s_hover, self.params))
+        if not self.slope < 0:
+            raise LQControllerError(f"thrust slope at hover must be negative, got {self.slope}")
+        self._xhat: np.ndarray | None = None
+        self._xi: np.ndarray | None = None
+        self.last_unsaturated: np.ndarray | None = None
+
+    @property
+    def batch_shape(self) -> tuple[int, ...] | None:
+        return None if self._xhat is None else self._xhat.shape[:-1]
+
+    @property
+    def observer_state(self) -> np.ndarray:
+        """Copy of the observer estimate ``x_hat`` ``(..., 15)`` (earth-frame positions)."""
+        if self._xhat is None:
+            raise LQControllerError("controller not engaged: call reset(y0) first")
+        return self._xhat.copy()
+
+    @property
+    def integrators(self) -> np.ndarray:
+        """Copy of the integrator states ``(..., 4)``: int of the x, y, z, psi errors [m s,
+        rad s]."""
+        if self._xi is None:
+            raise LQControllerError("controller not engaged: call reset(y0) first")
+        return self._xi.copy()
+
+    def stick_from_force(self, F_z):
+        """``S_col = S_hover - F_z / slope`` (unsaturated; `slope` < 0)."""
+        return self.s_hover - np.asarray(F_z, dtype=float) / self.slope
+
+    def force_from_stick(self, S_col):
+        """``F_z = -slope (S_col - S_hover)``."""
+        return -self.slope * (np.asarray(S_col, dtype=float) - self.s_hover)
+
+    def reset(self, y0, r0=None) -> None:
+        """Engage at measurement `y0` ``(..., 6)``: observer at the measured positions and
+        angles with zero velocities and rates, integrators zero. `r0` (optional) is only
+        checked to fit the batch."""
+        y0 = _lq_signal(y0, "y0", 6)
+        if r0 is not None:
+            r0 = _lq_signal(r0, "r0", 4)
+            try:
+                np.broadcast_to(r0, y0.shape[:-1] + (4,))
+            except ValueError:
+                raise LQControllerError(f"r0 of shape {r0.shape} does not fit the batch "
+                                        f"{y0.shape[:-1]}") from None
+        xhat = np.zeros(y0.shape[:-1] + (self.Phi.shape[0],))
+        xhat[..., :6] = y0
+        self._xhat = xhat
+        self._xi = np.zeros(y0.shape[:-1] + (4,))
+        self.last_unsaturated = None
+
+    def step(self, y, r) -> np.ndarray:
+        """Sticks ``[S_phi, S_theta, S_col, S_psi]`` for measurement `y` and reference `r`."""
+        if self._xhat is None:
+            raise LQControllerError("controller not engaged: call reset(y0) first")
+        batch = self._xhat.shape[:-1]
+        y = _lq_signal(y, "y", 6)
+        if y.shape != batch + (6,):
+            raise LQControllerError(f"y must have shape {batch + (6,)} (as at reset), got "
+                                    f"{y.shape}")
+        r = _lq_signal(r, "r", 4)
+        try:
+            r = np.array(np.broadcast_to(r, batch + (4,)))
+        except ValueError:
+            raise LQControllerError(f"r of shape {r.shape} does not fit the batch "
+                                    f"{batch}") from None
+        xhat, xi = self._xhat, self._xi
+        # Yaw: measurement continuous with the estimate, reference within +-pi of it.
+        y[..., 5] = xhat[..., 5] + wrap_angle(y[..., 5] - xhat[..., 5])
+        r[..., 3] = y[..., 5] + wrap_angle(r[..., 3] - y[..., 5])
+        psi = y[..., 5] if self.yaw_scheduling else np.zeros(batch)
+
+        # Heading frame (identity without scheduling): x_hat, y, r, x_i rotated by C_z(psi).
+        zhat = rotate_xy(xhat, psi)
+        u = -(_rowwise(self.Ks, zhat) + _rowwise(self.Kr, rotate_xy(r, psi))
+              + _rowwise(self.Ki, rotate_xy(xi, psi)))
+        self.last_unsaturated = u.copy()
+        sticks = u.copy()
+        sticks[..., 2] = self.stick_from_force(u[..., 2])
+        sticks = np.clip(sticks, -self.limit, self.limit)
+
+        # Observer with what the plant got: saturated sticks, collective back to force.
+        u_obs = sticks.copy()
+        u_obs[..., 2] = self.force_from_stick(sticks[..., 2])
+        znext = (_rowwise(self.Phi, zhat) + _rowwise(self.Gamma, u_obs)
+                 + _rowwise(self.L, rotate_xy(y, psi) - _rowwise(self.H, zhat)))
+        self._xhat = rotate_xy(znext, -psi)
+        self._xi = xi + self.T * (r - y[..., self._ref_rows])   # forward Euler, earth frame
+        return sticks

@@ -1,0 +1,234 @@
+"""Closed-loop simulation (quadmodel.simulate) and the LQ runtime controller.
+
+The nonlinear plant costs ~0.13 ms per right-hand side at any small batch size, so runs are
+batched where possible and short.
+"""
+
+import control as ct
+import numpy as np
+import pytest
+
+from quadmodel import closedloop, controllers, lq
+from quadmodel.controllers import LQController, LQControllerError, PIDController, rotate_xy
+from quadmodel.parameters import Parameters
+from quadmodel.simulate import SimulationError, simulate
+
+
+@pytest.fixture(scope="module")
+def p():
+    return Parameters()
+
+
+@pytest.fixture(scope="module")
+def design(p):
+    return lq.design(p)
+
+
+def _linear_response(p, design, refs, t):
+    """Outputs ``(B, K, 6)`` and inputs ``(B, K, 4)`` of the linear discrete closed loop."""
+    cl = closedloop.closed_loop(p, design, "intended")
+    ys, us = [], []
+    for r in refs:
+        out = ct.forced_response(cl, T=t, U=np.tile(np.asarray(r, float)[:, None], (1, t.size)))
+        ys.append(out.outputs[:6].T)
+        us.append(out.outputs[6:].T)
+    return np.array(ys), np.array(us)
+
+
+def test_nonlinear_loop_agrees_with_linear_closed_loop(p, design):
+    """Noise off, small steps from hover: the sampled-data nonlinear loop (RK4 plant, stick
+    collective through eq. A.4) and `closedloop.closed_loop(..., "intended")` agree.
+
+    The residual is the plant's nonlinearity (tilt reduces vertical thrust ~ theta^2/2;
+    curvature of the thrust polynomial ~ dS^2; the rotation matrices), so it is second order
+    in the step: with 1 cm steps it is below 1e-3 of the step (measured: 2e-9 m on x, 1e-6 m
+    of z coupling, 2.2e-6 m on a z step — 2e-4 of it), and doubling the step multiplies it by
+    about 4 (checked: a linear mismatch, e.g. a wrong gain or a one-sample shift, would
+    scale by 2 and be orders of magnitude larger). RK4 errors are ~1e-11 m (next test).
+    Controller products are row-wise (einsum), so this also checks the batched arithmetic.
+    """
+    unit = np.eye(4) * 0.01
+    refs = np.vstack([unit, 2 * unit])
+    ctrl = LQController(p, design)
+    res = simulate(ctrl, refs, 5.0, params=p, position=np.zeros(3), noise=False)
+    y_lin, u_lin = _linear_response(p, design, refs, res.t)
+    err = np.abs(res.x[:, :, :6] - y_lin).max(axis=1)          # (8 runs, 6 outputs)
+    assert err[:4].max() < 1e-3 * 0.01
+    ratio = err[4:7].max(axis=1) / err[:3].max(axis=1)
+    assert np.all((ratio > 3.5) & (ratio < 4.5)), ratio
+    # A yaw step at zero roll and pitch meets a plant that is exactly linear (psi_dot = w3,
+    # eq. 3.9): only round-off is left.
+    assert err[[3, 7]].max() < 1e-10
+    # The sticks, the collective compared as force.
+    u_nl = res.u.copy()
+    u_nl[..., 2] = ctrl.force_from_stick(res.u[..., 2])
+    scale = np.abs(u_lin[:4]).max()
+    assert np.abs(u_nl[:4] - u_lin[:4]).max() < 1e-3 * scale
+    # Tracking actually happened (the comparison is not between two zero responses).
+    assert np.allclose(res.x[:4, -1, [0, 1, 2, 5]].diagonal(), 0.01, rtol=0.05)
+
+
+def test_halving_the_integration_step(p, design):
+    """1-m steps in x, y and z for 10 s: substeps 10 -> 20 changes positions by < 1e-9 m and
+    every state and stick by < 1e-5 (measured 1.5e-11 m, 5e-7 in the angular
+    accelerations and in the sticks): RK4 at 1 ms is converged for this loop."""
+    ctrl = LQController(p, design)
+    ref = [1.0, 1.0, -1.0, 0.0]
+    a = simulate(ctrl, ref, 10.0, params=p, noise=False, substeps=10)
+    b = simulate(ctrl, ref, 10.0, params=p, noise=False, substeps=20)
+    assert np.abs(a.x[..., :3] - b.x[..., :3]).max() < 1e-9
+    assert np.abs(a.x - b.x).max() < 1e-5
+    assert np.abs(a.u - b.u).max() < 1e-5
+    assert np.allclose(a.x[0, -1, :3], ref[:3], atol=0.05)     # the step is flown
+
+
+def test_determinism_and_batch_split(p, design):
+    ctrl = LQController(p, design)
+    refs = np.array([[0.2, 0, 0, 0], [0, 0.2, 0, 0], [0, 0, -0.2, 0], [0, 0, 0, 0.2]])
+    kw = dict(params=p, seed=7, substeps=2)
+    all4 = simulate(ctrl, refs, 1.0, **kw)
+    again = simulate(ctrl, refs, 1.0, **kw)
+    first = simulate(ctrl, refs[:1], 1.0, runs=[0], **kw)
+    rest = simulate(ctrl, refs[1:], 1.0, runs=[1, 2, 3], **kw)
+    for name in ("x", "y", "u", "r"):
+        assert np.array_equal(getattr(all4, name), getattr(again, name))
+        split = np.concatenate([getattr(first, name), getattr(rest, name)])
+        assert np.array_equal(getattr(all4, name), split), name
+    assert np.array_equal(all4.run, [0, 1, 2, 3])
+    other = simulate(ctrl, refs, 1.0, params=p, seed=8, substeps=2)
+    assert not np.array_equal(all4.y, other.y)
+    # The noise is the Vicon noise of ch. 5.2.
+    noise = all4.y - all4.x[..., :6]
+    assert abs(noise.std() - np.sqrt(p.vicon_variance)) < 0.1 * np.sqrt(p.vicon_variance)
+
+
+def test_pid_flies_a_one_metre_step(p):
+    """The ch. 10 cascade on the nonlinear plant: a 1-m x step, noise off. Settles to < 1 cm
+    after 20 s (measured 6.7 mm at 20 s, 2.7 mm at 25 s), stays inside the 5 x 6 m room."""
+    res = simulate(PIDController(params=p), [1.0, 0.0, 0.0, 0.0], 25.0, params=p,
+                   noise=False, substeps=4, record_every=5)
+    err = np.abs(res.x[0, :, 0] - 1.0)
+    assert err[res.t >= 20].max() < 0.01
+    assert np.all(np.abs(res.x[0, :, 0]) < 2.5) and np.all(np.abs(res.x[0, :, 1]) < 3.0)
+    assert np.abs(res.x[0, :, 1:3]).max() < 0.1
+
+
+def test_sticks_saturate(p, design):
+    """A 3-m step in x and z drives the LQ sticks to their limits; they stay within +-100."""
+    res = simulate(LQController(p, design), [3.0, 0.0, -3.0, 0.0], 1.0, params=p,
+                   noise=False, substeps=2)
+    assert np.abs(res.u).max() <= 100.0
+    assert np.isclose(np.abs(res.u).max(), 100.0)
+
+
+def test_per_run_parameters_match_single_runs(p, design):
+    """A batch with per-run masses equals the runs simulated one at a time."""
+    ps = [p, p.replace(m=0.45)]
+    ctrl = LQController(p, design)
+    both = simulate(ctrl, [0.0, 0.0, -0.5, 0.0], 1.0, params=ps, substeps=2, noise=False)
+    heavy = simulate(ctrl, [0.0, 0.0, -0.5, 0.0], 1.0, params=ps[1], substeps=2, noise=False)
+    assert np.allclose(both.x[1], heavy.x[0], rtol=0, atol=1e-12)
+    assert not np.allclose(both.x[0], both.x[1])
+
+
+def test_yaw_scheduling_keeps_the_response(p, design):
+    """ch. 11.7.2: at psi = 1 rad the scheduled loop flies an x step like at psi = 0 (within
+    1 cm, measured 7.5 mm); without scheduling (gains and observer of psi = 0) it diverges."""
+    def ref(psi):
+        return lambda t: [1.0 if t >= 1.0 else 0.0, 0.0, 0.0, psi]
+    x0 = np.zeros(15)
+    x0[5] = 1.0
+    kw = dict(params=p, noise=False, substeps=2)
+    base = simulate(LQController(p, design), ref(0.0), 6.0, **kw)
+    turned = simulate(LQController(p, design), ref(1.0), 6.0, x0=x0, **kw)
+    assert np.abs(turned.x[0, :, :3] - base.x[0, :, :3]).max() < 0.01
+    unscheduled = LQController(p, design, yaw_scheduling=False)
+    try:
+        off = simulate(unscheduled, ref(1.0), 6.0, x0=x0, **kw)
+        assert np.abs(off.x[0, :, :3] - base.x[0, :, :3]).max() > 0.1
+    except SimulationError:
+        pass                                                  # diverged to non-finite
+
+
+def test_rotate_xy_is_yaw_scheduled_gain():
+    rng = np.random.default_rng(3)
+    K, v, psi = rng.normal(size=(4, 15)), rng.normal(size=15), 0.7
+    assert np.allclose(lq.yaw_scheduled(K, psi, (0, 1)) @ v, K @ rotate_xy(v, psi))
+
+
+def test_lq_controller_basics(p, design):
+    ctrl = LQController(p, design)
+    y0 = np.array([0.1, -0.2, -1.0, 0.0, 0.0, 0.3])
+    ctrl.reset(y0)
+    assert np.array_equal(ctrl.observer_state[:6], y0)
+    assert not ctrl.observer_state[6:].any() and not ctrl.integrators.any()
+    y, r = y0.copy(), np.r_[y0[:3], y0[5]]
+    u = ctrl.step(y, r)
+    assert np.array_equal(y, y0) and np.array_equal(r, np.r_[y0[:3], y0[5]])  # untouched
+    assert np.allclose(u, [0, 0, ctrl.s_hover, 0], atol=1e-9)   # at rest: hover
+    # Yaw error is wrapped: a reference 2 pi away is the same reference.
+    ctrl.reset(y0)
+    u_wrapped = ctrl.step(y0, r + [0, 0, 0, 2 * np.pi])
+    assert np.allclose(u_wrapped, u, atol=1e-9)
+    # Batched reset/step equals per-vehicle runs.
+    Y = np.stack([y0, y0 + 0.05])
+    R = np.array([[0.5, 0, -1, 0.3], [0.0, 0.4, -1.2, 0.1]])
+    ctrl.reset(Y)
+    U = np.array([ctrl.step(Y, R) for _ in range(3)])
+    for i in range(2):
+        ctrl.reset(Y[i])
+        Ui = np.array([ctrl.step(Y[i], R[i]) for _ in range(3)])
+        assert np.allclose(U[:, i], Ui, atol=1e-12)
+
+
+def test_lq_controller_rejects_bad_inputs(p, design):
+    ctrl = LQController(p, design)
+    with pytest.raises(LQControllerError, match="reset"):
+        ctrl.step(np.zeros(6), np.zeros(4))
+    with pytest.raises(LQControllerError, match="6 entries"):
+        ctrl.reset(np.zeros(5))
+    ctrl.reset(np.zeros((2, 6)))
+    with pytest.raises(LQControllerError, match="shape"):
+        ctrl.step(np.zeros(6), np.zeros(4))
+    with pytest.raises(LQControllerError, match="non-finite"):
+        ctrl.step(np.full((2, 6), np.nan), np.zeros(4))
+    with pytest.raises(LQControllerError, match="fit the batch"):
+        ctrl.step(np.zeros((2, 6)), np.zeros((3, 4)))
+    with pytest.raises(LQControllerError, match="limit"):
+        LQController(p, design, limit=-1)
+
+
+def test_simulate_rejects_bad_inputs(p, design):
+    ctrl = LQController(p, design)
+    ref = np.zeros(4)
+    bad = [
+        (dict(t_final=0.015), "multiple of T"),
+        (dict(t_final=-1.0), "> 0"),
+        (dict(reference=np.zeros(3)), "shape"),
+        (dict(reference=np.zeros((2, 4)), position=np.zeros((3, 3))), "inconsistent"),
+        (dict(position=np.zeros(3), x0=np.zeros(15)), "not both"),
+        (dict(substeps=0), "substeps"),
+        (dict(seed=-1), "seed"),
+        (dict(runs=[0, 0]), "distinct"),
+        (dict(runs=2, reference=np.zeros((3, 4))), "runs"),
+        (dict(noise="yes"), "noise"),
+        (dict(controller=object()), "reset"),
+        (dict(reference=lambda t: [0.0, np.inf, 0.0, 0.0]), "finite"),
+        (dict(params=[p, "m"]), "Parameters"),
+    ]
+    for changes, match in bad:
+        kw = dict(controller=ctrl, reference=ref, t_final=0.05)
+        kw.update(changes)
+        with pytest.raises(SimulationError, match=match):
+            simulate(kw.pop("controller"), kw.pop("reference"), kw.pop("t_final"), **kw)
+
+
+def test_result_frame_and_factory(p, design):
+    res = simulate(lambda: LQController(p, design), np.zeros((2, 4)), 0.05, params=p,
+                   substeps=1, record_every=2)
+    assert np.allclose(res.t, [0.0, 0.02, 0.04, 0.05])
+    df = res.to_frame()
+    assert len(df) == 2 * 4 and set(df["run"]) == {0, 1}
+    assert {"t", "x", "psi", "v1", "meas_x", "meas_psi", "x_ref", "S_col"} <= set(df.columns)
+    assert len(df.columns) == 2 + 15 + 6 + 4 + 4
+    assert np.array_equal(df.loc[df["run"] == 1, "x"], res.x[1, :, 0])
