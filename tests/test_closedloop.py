@@ -12,16 +12,6 @@ REF_ROWS = [linear.OUTPUT_NAMES.index(o) for o in cl.REFERENCED]
 
 
 @pytest.fixture(scope="module")
-def p():
-    return Parameters()
-
-
-@pytest.fixture(scope="module")
-def design(p):
-    return lq.design(p)
-
-
-@pytest.fixture(scope="module")
 def robustness(p, design):
     return {integ: cl.robustness_table(p, design, integ) for integ in cl.INTEGRATORS}
 

@@ -14,16 +14,6 @@ from quadmodel.parameters import Parameters
 from quadmodel.simulate import SimulationError, simulate
 
 
-@pytest.fixture(scope="module")
-def p():
-    return Parameters()
-
-
-@pytest.fixture(scope="module")
-def design(p):
-    return lq.design(p)
-
-
 def _linear_response(p, design, refs, t):
     """Outputs ``(B, K, 6)`` and inputs ``(B, K, 4)`` of the linear discrete closed loop."""
     cl = closedloop.closed_loop(p, design, "intended")
