@@ -6,7 +6,6 @@ import pytest
 
 from quadmodel import closedloop as cl
 from quadmodel import linear, lq
-from quadmodel.parameters import Parameters
 
 REF_ROWS = [linear.OUTPUT_NAMES.index(o) for o in cl.REFERENCED]
 

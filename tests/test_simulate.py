@@ -10,7 +10,6 @@ import pytest
 
 from quadmodel import closedloop, controllers, lq
 from quadmodel.controllers import LQController, LQControllerError, PIDController, rotate_xy
-from quadmodel.parameters import Parameters
 from quadmodel.simulate import SimulationError, simulate
 
 
