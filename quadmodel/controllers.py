@@ -210,18 +210,19 @@ def wrap_angle(a):
 
 # --- input checks ------------------------------------------------------------------------
 
-def _signal(value, name: str, n: int) -> np.ndarray:
-    """A float copy of `value` with `n` entries on its last axis, all finite."""
+def _signal(value, name: str, n: int, error: type[ValueError] = PIDError) -> np.ndarray:
+    """A float copy of `value` with `n` entries on its last axis, all finite; `error` is
+    the exception raised otherwise."""
     try:
         a = np.array(value, dtype=float)  # a copy: the caller's array is never touched
     except (TypeError, ValueError):
-        raise PIDError(f"{name} must be numeric, got {value!r}") from None
+        raise error(f"{name} must be numeric, got {value!r}") from None
     if a.ndim == 0 or a.shape[-1] != n:
-        raise PIDError(f"{name} must have {n} entries on its last axis, got shape {a.shape}")
+        raise error(f"{name} must have {n} entries on its last axis, got shape {a.shape}")
     bad = ~np.isfinite(a)
     if bad.any():
         first = np.argwhere(bad)[0].tolist()
-        raise PIDError(f"{name} has non-finite value(s), the first at index {first}")
+        raise error(f"{name} has non-finite value(s), the first at index {first}")
     return a
 
 
@@ -556,19 +557,7 @@ class LQControllerError(ValueError):
 
 
 def _lq_signal(value, name: str, n: int) -> np.ndarray:
-    """A float copy of `value` with `n` entries on its last axis, all finite."""
-    try:
-        a = np.array(value, dtype=float)  # a copy: the caller's array is never touched
-    except (TypeError, ValueError):
-        raise LQControllerError(f"{name} must be numeric, got {value!r}") from None
-    if a.ndim == 0 or a.shape[-1] != n:
-        raise LQControllerError(f"{name} must have {n} entries on its last axis, got shape "
-                                f"{a.shape}")
-    bad = ~np.isfinite(a)
-    if bad.any():
-        first = np.argwhere(bad)[0].tolist()
-        raise LQControllerError(f"{name} has non-finite value(s), the first at index {first}")
-    return a
+    return _signal(value, name, n, LQControllerError)
 
 
 def _rowwise(M: np.ndarray, v: np.ndarray) -> np.ndarray:
