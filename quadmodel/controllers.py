@@ -226,6 +226,21 @@ def _signal(value, name: str, n: int, error: type[ValueError] = PIDError) -> np.
     return a
 
 
+def _step_signals(y, r, batch: tuple[int, ...], error: type[ValueError]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Checked copies of a step's measurement ``y`` (batch x 6) and reference ``r``
+    (broadcast to batch x 4), for a controller engaged on `batch` vehicles."""
+    y = _signal(y, "y", 6, error)
+    if y.shape != batch + (6,):
+        raise error(f"y must have shape {batch + (6,)} (as at reset), got {y.shape}")
+    r = _signal(r, "r", 4, error)
+    try:
+        r = np.array(np.broadcast_to(r, batch + (4,)))
+    except ValueError:
+        raise error(f"r of shape {r.shape} does not fit the batch {batch}") from None
+    return y, r
+
+
 # --- state-vector block (Fig. 10.3) ------------------------------------------------------
 
 class PIDStateVector:
@@ -343,14 +358,7 @@ class PIDController:
         if self._i is None:
             raise PIDError("controller not engaged: call reset(y0) first")
         batch = self._i.shape[:-1]
-        y = _signal(y, "y", 6)
-        if y.shape != batch + (6,):
-            raise PIDError(f"y must have shape {batch + (6,)} (as at reset), got {y.shape}")
-        r = _signal(r, "r", 4)
-        try:
-            r = np.broadcast_to(r, batch + (4,))
-        except ValueError:
-            raise PIDError(f"r of shape {r.shape} does not fit the batch {batch}") from None
+        y, r = _step_signals(y, r, batch, PIDError)
         g = self.gains
         s = self._sv.step(y)
         self.last_state = s
@@ -556,8 +564,6 @@ class LQControllerError(ValueError):
     """Designs, parameters or signals the LQ runtime controller cannot use."""
 
 
-def _lq_signal(value, name: str, n: int) -> np.ndarray:
-    return _signal(value, name, n, LQControllerError)
 
 
 def _rowwise(M: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -699,9 +705,9 @@ class LQController:
         """Engage at measurement `y0` ``(..., 6)``: observer at the measured positions and
         angles with zero velocities and rates, integrators zero. `r0` (optional) is only
         checked to fit the batch."""
-        y0 = _lq_signal(y0, "y0", 6)
+        y0 = _signal(y0, "y0", 6, LQControllerError)
         if r0 is not None:
-            r0 = _lq_signal(r0, "r0", 4)
+            r0 = _signal(r0, "r0", 4, LQControllerError)
             try:
                 np.broadcast_to(r0, y0.shape[:-1] + (4,))
             except ValueError:
@@ -718,16 +724,7 @@ class LQController:
         if self._xhat is None:
             raise LQControllerError("controller not engaged: call reset(y0) first")
         batch = self._xhat.shape[:-1]
-        y = _lq_signal(y, "y", 6)
-        if y.shape != batch + (6,):
-            raise LQControllerError(f"y must have shape {batch + (6,)} (as at reset), got "
-                                    f"{y.shape}")
-        r = _lq_signal(r, "r", 4)
-        try:
-            r = np.array(np.broadcast_to(r, batch + (4,)))
-        except ValueError:
-            raise LQControllerError(f"r of shape {r.shape} does not fit the batch "
-                                    f"{batch}") from None
+        y, r = _step_signals(y, r, batch, LQControllerError)
         xhat, xi = self._xhat, self._xi
         # Yaw: measurement continuous with the estimate, reference within +-pi of it.
         y[..., 5] = xhat[..., 5] + wrap_angle(y[..., 5] - xhat[..., 5])
