@@ -47,7 +47,7 @@ import numpy as np
 from scipy import signal
 
 from quadmodel import forces, linear
-from quadmodel.parameters import Parameters
+from quadmodel.parameters import Parameters, check_finite_numbers
 
 PID_MEASUREMENTS = ("x", "y", "z", "phi", "theta", "psi")          # Vicon, eq. 7.25
 PID_REFERENCES = ("x_ref", "y_ref", "z_ref", "psi_ref")
@@ -112,12 +112,7 @@ class PIDGains:
     limit: float = _g(100.0, "Table 1.1: stick inputs are +-100")
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool):
-                raise PIDError(f"gain {f.name!r} must be a number, got {value!r}")
-            if not math.isfinite(value):
-                raise PIDError(f"gain {f.name!r} must be finite, got {value!r}")
+        check_finite_numbers(self, PIDError, "gain")
         for name in ("T", "cutoff_hz", "limit"):
             if getattr(self, name) <= 0:
                 raise PIDError(f"{name!r} must be > 0, got {getattr(self, name)!r}")

@@ -17,6 +17,16 @@ class ParameterError(ValueError):
     """An unknown parameter name or a value the model cannot use."""
 
 
+def check_finite_numbers(obj, error: type[ValueError], label: str) -> None:
+    """Raise `error` naming the first field of dataclass `obj` that is not a finite number."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise error(f"{label} {f.name!r} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise error(f"{label} {f.name!r} must be finite, got {value!r}")
+
+
 def _p(default: float, unit: str, source: str, *, positive: bool = False,
        nonnegative: bool = False) -> Any:
     return field(default=default, metadata={"unit": unit, "source": source, "positive": positive,
@@ -95,12 +105,9 @@ class Parameters:
                   positive=True)
 
     def __post_init__(self) -> None:
+        check_finite_numbers(self, ParameterError, "parameter")
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool):
-                raise ParameterError(f"parameter {f.name!r} must be a number, got {value!r}")
-            if not math.isfinite(value):
-                raise ParameterError(f"parameter {f.name!r} must be finite, got {value!r}")
             if f.metadata["positive"] and value <= 0:
                 raise ParameterError(
                     f"parameter {f.name!r} must be > 0 ({f.metadata['unit']}), got {value!r}")
