@@ -190,6 +190,9 @@ def simulate_tf(b0: float, den: tuple[float, ...], u: np.ndarray, T: float, dela
     sequence `u` held over each sample, from rest, delayed by `delay` samples."""
     sysd = ct.c2d(ct.tf([b0], [1.0, *den]), T, method="zoh")
     num, dend = np.asarray(sysd.num[0][0], float), np.asarray(sysd.den[0][0], float)
+    # python-control drops the leading zero of the strictly proper numerator; without it
+    # lfilter would let u[k] act on y[k], one sample early.
+    num = np.concatenate([np.zeros(len(dend) - len(num)), num])
     u = np.asarray(u, dtype=float)
     if delay:
         u = np.concatenate([np.zeros(delay), u[:-delay]])
