@@ -14,8 +14,17 @@ import numpy as np
 from quadmodel import forces
 from quadmodel.parameters import Parameters
 
+try:
+    import numba
+except ImportError:                       # the numpy integrator below is used instead
+    numba = None
+
 N_STATES = 15
 COLLECTIVES = ("F_z", "S_col")
+#: Parameters the compiled integrator reads, in the row order of `kernel_parameters`.
+KERNEL_PARAMETERS = ("g", "m", "If", "c0", "c1", "c2", "c3", "d1", "d2", "d3",
+                     "a1_phi", "a0_phi", "b0_phi", "a1_theta", "a0_theta", "b0_theta",
+                     "a1_psi", "a0_psi", "b0_psi")
 
 
 class SimulationError(ValueError):
@@ -96,32 +105,210 @@ def open_loop(x0, u_samples, p: Parameters | None = None, collective: str = "F_z
     """States at the sample instants for inputs held over each sample period (ZOH).
 
     `u_samples` has shape ``(N, ..., 4)``: one input per sample period ``p.T``; the plant is
-    integrated with classical Runge-Kutta at step ``p.T / substeps``. Returns ``(N + 1, ...,
-    15)`` states, the first being `x0`. Nothing passed in is modified.
+    integrated with classical Runge-Kutta at step ``h = p.T / substeps``, time running from
+    `t0` [s] (it matters only with `battery`). Returns ``(N + 1, ..., 15)`` states, the first
+    being `x0`. Nothing passed in is modified.
+
+    The integrator is `rk4_zoh`: the RK4 of `rhs` compiled into one loop per run (numba),
+    or the same RK4 evaluated with `rhs` on numpy arrays when numba is not installed. Both
+    give the same numbers to round-off (tested; on x86-64 Linux they agree bit for bit).
     """
     p = p or Parameters()
     x = np.array(x0, dtype=float)
     u_samples = np.asarray(u_samples, dtype=float)
     _check(x, u_samples)
-    if substeps < 1:
-        raise SimulationError(f"substeps must be >= 1, got {substeps}")
+    if collective not in COLLECTIVES:
+        raise SimulationError(f"collective must be one of {COLLECTIVES}, got {collective!r}")
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise SimulationError(f"substeps must be an int >= 1, got {substeps!r}")
+    if u_samples.ndim < 2:
+        raise SimulationError(f"u_samples must have shape (N, ..., 4), got {u_samples.shape}")
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u_samples))):
         raise SimulationError("initial state and inputs must be finite")
-    h = p.T / substeps
-    out = np.empty((u_samples.shape[0] + 1,) + np.broadcast_shapes(x.shape, u_samples.shape[1:-1]
-                                                                  + (N_STATES,)))
+    batch = np.broadcast_shapes(x.shape[:-1], u_samples.shape[1:-1])
+    N = u_samples.shape[0]
+    xb = np.ascontiguousarray(np.broadcast_to(x, batch + (N_STATES,)).reshape(-1, N_STATES))
+    # Each sample's input broadcasts against the state as in `rhs`: align trailing axes.
+    ub = u_samples.reshape((N,) + (1,) * (len(batch) + 2 - u_samples.ndim)
+                           + u_samples.shape[1:])
+    ub = np.ascontiguousarray(np.broadcast_to(ub, (N,) + batch + (4,)).reshape(N, -1, 4))
+    P = kernel_parameters(p, batch)
+    out = rk4_zoh(xb, ub, P, float(p.T) / substeps, int(substeps), float(t0),
+                  collective == "S_col", bool(battery))
+    return out.reshape((N + 1,) + batch + (N_STATES,))
+
+
+def kernel_parameters(p, batch: tuple[int, ...] | int) -> np.ndarray:
+    """The plant constants of `KERNEL_PARAMETERS` as a contiguous ``(19, B)`` array for a
+    batch of ``B = prod(batch)`` runs. `p` is a `Parameters` or an object with the same
+    attributes, each a float or an array that broadcasts to `batch` (per-run values)."""
+    shape = (batch,) if isinstance(batch, (int, np.integer)) else tuple(batch)
+    B = int(np.prod(shape, dtype=np.int64))
+    P = np.empty((len(KERNEL_PARAMETERS), B))
+    for i, name in enumerate(KERNEL_PARAMETERS):
+        value = np.asarray(getattr(p, name), dtype=float)
+        try:
+            P[i] = np.broadcast_to(value, shape).reshape(B)
+        except ValueError:
+            raise SimulationError(f"parameter {name!r} of shape {value.shape} does not fit "
+                                  f"the batch {shape}") from None
+    return P
+
+
+def rk4_zoh(x: np.ndarray, u: np.ndarray, P: np.ndarray, h: float, substeps: int,
+            t0: float, stick: bool, battery: bool, out: np.ndarray | None = None
+            ) -> np.ndarray:
+    """Classical RK4 of `rhs` over ``N`` zero-order-hold sample periods, for ``B`` runs.
+
+    `x` ``(B, 15)`` initial states, `u` ``(N, B, 4)`` inputs, `P` ``(19, B)`` from
+    `kernel_parameters`, step `h` [s], `substeps` steps per sample, start time `t0` [s]
+    (advanced by ``h`` per step, as the battery offset of eq. 5.1 reads it), `stick`: the
+    collective is ``S_col`` (eq. A.4) rather than ``F_z``. Returns (or fills `out`) the
+    ``(N + 1, B, 15)`` states at the sample instants. Arrays must be float64 and
+    C-contiguous; no other checking is done (`open_loop` is the checked entry point).
+    """
+    N, B = u.shape[0], x.shape[0]
+    if out is None:
+        out = np.empty((N + 1, B, N_STATES))
+    if _rk4_zoh_compiled is not None:
+        _rk4_zoh_compiled(x, u, P, h, substeps, t0, stick, battery, out)
+    else:
+        _rk4_zoh_numpy(x, u, P, h, substeps, t0, stick, battery, out)
+    return out
+
+
+class _KernelParameters:
+    """`P` rows as the attributes `rhs` reads (``(B,)`` arrays)."""
+
+    def __init__(self, P: np.ndarray):
+        for name, row in zip(KERNEL_PARAMETERS, P):
+            setattr(self, name, row)
+
+
+def _rk4_zoh_numpy(x, u, P, h, substeps, t0, stick, battery, out) -> None:
+    """`rk4_zoh` evaluated with `rhs` on the whole batch: the reference implementation."""
+    p = _KernelParameters(P)
+    collective = "S_col" if stick else "F_z"
+    x = np.array(x, dtype=float)
     out[0] = x
     t = t0
-    for k, u in enumerate(u_samples):
+    for k in range(u.shape[0]):
+        uk = u[k]
         for _ in range(substeps):
-            k1 = rhs(x, u, p, collective, t, battery)
-            k2 = rhs(x + 0.5 * h * k1, u, p, collective, t + 0.5 * h, battery)
-            k3 = rhs(x + 0.5 * h * k2, u, p, collective, t + 0.5 * h, battery)
-            k4 = rhs(x + h * k3, u, p, collective, t + h, battery)
+            k1 = rhs(x, uk, p, collective, t, battery)
+            k2 = rhs(x + 0.5 * h * k1, uk, p, collective, t + 0.5 * h, battery)
+            k3 = rhs(x + 0.5 * h * k2, uk, p, collective, t + 0.5 * h, battery)
+            k4 = rhs(x + h * k3, uk, p, collective, t + h, battery)
             x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
             t += h
         out[k + 1] = x
-    return out
+
+
+def _rk4_zoh_kernel(x, u, P, h, substeps, t0, stick, battery, out):
+    # One run at a time, all 15 states in local variables: the trigonometric functions are
+    # evaluated once per RK4 stage and nothing is allocated per step. The expressions are
+    # `rhs` term by term, in the same order, so the rounding is that of the numpy path. Each
+    # run's numbers depend on that run only, whatever the batch (runs never mix).
+    N = u.shape[0]
+    B = x.shape[0]
+    k = np.empty((4, 15))
+    s = np.empty(15)
+    xs = np.empty(15)
+    for b in range(B):
+        g = P[0, b]
+        m = P[1, b]
+        If = P[2, b]
+        c0 = P[3, b]
+        c1 = P[4, b]
+        c2 = P[5, b]
+        c3 = P[6, b]
+        d1 = P[7, b]
+        d2 = P[8, b]
+        d3 = P[9, b]
+        a1f = P[10, b]
+        a0f = P[11, b]
+        b0f = P[12, b]
+        a1t = P[13, b]
+        a0t = P[14, b]
+        b0t = P[15, b]
+        a1p = P[16, b]
+        a0p = P[17, b]
+        b0p = P[18, b]
+        for i in range(15):
+            s[i] = x[b, i]
+            out[0, b, i] = s[i]
+        t = t0
+        for n in range(N):
+            u0 = u[n, b, 0]
+            u1 = u[n, b, 1]
+            u2 = u[n, b, 2]
+            u3 = u[n, b, 3]
+            for _ in range(substeps):
+                for j in range(4):
+                    if j == 0:
+                        for i in range(15):
+                            xs[i] = s[i]
+                        tj = t
+                    elif j < 3:
+                        for i in range(15):
+                            xs[i] = s[i] + 0.5 * h * k[j - 1, i]
+                        tj = t + 0.5 * h
+                    else:
+                        for i in range(15):
+                            xs[i] = s[i] + h * k[2, i]
+                        tj = t + h
+                    phi = xs[3]
+                    theta = xs[4]
+                    psi = xs[5]
+                    v1 = xs[6]
+                    v2 = xs[7]
+                    v3 = xs[8]
+                    w1 = xs[9]
+                    w2 = xs[10]
+                    w3 = xs[11]
+                    cf = np.cos(phi)
+                    sf = np.sin(phi)
+                    ct_ = np.cos(theta)
+                    st = np.sin(theta)
+                    cp = np.cos(psi)
+                    sp_ = np.sin(psi)
+                    k[j, 0] = (ct_ * cp * v1 + (-cf * sp_ + sf * st * cp) * v2
+                               + (sf * sp_ + cf * st * cp) * v3)
+                    k[j, 1] = (ct_ * sp_ * v1 + (cf * cp + sf * st * sp_) * v2
+                               + (-sf * cp + cf * st * sp_) * v3)
+                    k[j, 2] = -st * v1 + sf * ct_ * v2 + cf * ct_ * v3
+                    tt = st / ct_
+                    k[j, 3] = w1 + tt * sf * w2 + tt * cf * w3
+                    k[j, 4] = cf * w2 - sf * w3
+                    k[j, 5] = (sf * w2 + cf * w3) / ct_
+                    if stick:
+                        S = u2
+                        if battery:
+                            S = u2 - ((d3 * tj + d2) * tj + d1) * tj
+                        rotor_z = -(((c3 * S + c2) * S + c1) * S + c0)
+                    else:
+                        rotor_z = u2 - m * g
+                    k[j, 6] = -g * st - (w2 * v3 - w3 * v2)
+                    k[j, 7] = g * sf * ct_ - (w3 * v1 - w1 * v3)
+                    k[j, 8] = g * cf * ct_ + (rotor_z + If * v3) / m - (w1 * v2 - w2 * v1)
+                    k[j, 9] = xs[12]
+                    k[j, 10] = xs[13]
+                    k[j, 11] = xs[14]
+                    k[j, 12] = -a1f * xs[12] - a0f * w1 + b0f * u0
+                    k[j, 13] = -a1t * xs[13] - a0t * w2 + b0t * u1
+                    k[j, 14] = -a1p * xs[14] - a0p * w3 + b0p * u3
+                for i in range(15):
+                    s[i] = s[i] + (h / 6.0) * (k[0, i] + 2 * k[1, i] + 2 * k[2, i] + k[3, i])
+                t += h
+            for i in range(15):
+                out[n + 1, b, i] = s[i]
+
+
+# error_model="numpy": a division by zero gives inf/nan (caught by the callers' finiteness
+# checks) instead of a per-division branch; nogil lets thread-based executors run chunks in
+# parallel; cache=True keeps the machine code between processes (the first call compiles).
+_rk4_zoh_compiled = (numba.njit(cache=True, nogil=True, error_model="numpy")(_rk4_zoh_kernel)
+                     if numba is not None else None)
 
 
 def vicon(x, rng: np.random.Generator, p: Parameters | None = None) -> np.ndarray:

@@ -111,3 +111,49 @@ def test_vicon_noise_has_the_variance_of_ch_5_2_and_is_seeded():
     assert y1.shape == (20000, 6)
     assert np.var(y1) == pytest.approx(0.002, rel=0.03)
     assert np.all(x == 0)
+
+
+@pytest.mark.parametrize("collective, battery", [("F_z", False), ("S_col", False),
+                                                 ("S_col", True)])
+def test_compiled_integrator_equals_rk4_of_rhs(collective, battery):
+    """`open_loop` (compiled RK4) against RK4 evaluated with `rhs` itself (the numpy path),
+    away from hover, with per-run masses and inflow and the battery clock running from t0.
+    Same expressions in the same order: the difference is round-off (measured: 0 on x86-64
+    Linux; bounded here so that a libm with other last bits still passes)."""
+    p = Parameters()
+    rng = np.random.default_rng(11)
+    B, N, sub = 5, 30, 3
+    x0 = rng.normal(scale=0.3, size=(B, 15))
+    u = rng.uniform(-40, 40, size=(N, B, 4))
+    runs = nonlinear.kernel_parameters(p, B)
+    runs[nonlinear.KERNEL_PARAMETERS.index("m")] = rng.uniform(0.35, 0.45, B)
+    runs[nonlinear.KERNEL_PARAMETERS.index("If")] = rng.uniform(-0.4, 0.0, B)
+    fast = np.empty((N + 1, B, 15))
+    ref = np.empty((N + 1, B, 15))
+    args = (x0, u, runs, p.T / sub, sub, 120.0, collective == "S_col", battery)
+    nonlinear.rk4_zoh(*args, out=fast)
+    nonlinear._rk4_zoh_numpy(*args, ref)
+    assert np.abs(ref).max() > 1.0                          # it moved
+    np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-12)
+    # The public entry point with a Parameters: one run equals the same run in the batch.
+    one = nonlinear.open_loop(x0[2], u[:, 2], p, collective, sub, 120.0, battery)
+    batch = nonlinear.open_loop(x0, u, p, collective, sub, 120.0, battery)
+    np.testing.assert_array_equal(one, batch[:, 2])
+
+
+def test_open_loop_broadcasts_like_rhs():
+    """Leading batch axes of the state and of each sample's input broadcast as in `rhs`."""
+    rng = np.random.default_rng(2)
+    x0 = rng.normal(scale=0.1, size=(2, 3, 15))
+    u = rng.uniform(-5, 5, size=(4, 3, 4))                   # N = 4, one input per column
+    out = nonlinear.open_loop(x0, u, substeps=2)
+    assert out.shape == (5, 2, 3, 15)
+    np.testing.assert_array_equal(out[0], x0)
+    col = nonlinear.open_loop(x0[1, 2], u[:, 2], substeps=2)
+    np.testing.assert_array_equal(out[:, 1, 2], col)
+    assert nonlinear.kernel_parameters(Parameters(), 3).shape == (19, 3)
+    two_runs = type("P", (), {n: np.ones(2) for n in nonlinear.KERNEL_PARAMETERS})()
+    with pytest.raises(nonlinear.SimulationError, match="does not fit"):
+        nonlinear.kernel_parameters(two_runs, 3)
+    with pytest.raises(nonlinear.SimulationError, match="substeps"):
+        nonlinear.open_loop(np.zeros(15), np.zeros((1, 4)), substeps=0)
