@@ -4,6 +4,7 @@
 #   make sysdeps   Debian packages the report needs (TeX, pandoc, fonts, MathJax)
 #   make report    execute every notebook, build/html/ + build/quadmodel-report.pdf
 #   make test      the test suite (needs no TeX)
+#   make data      regenerate the synthetic flight logs in data/synthetic/ (seeded)
 #   make lab       JupyterLab on notebooks/ with the project's kernel
 
 PYTHON ?= python3
@@ -24,7 +25,7 @@ APT_PACKAGES := texlive-xetex texlive-fonts-recommended texlive-plain-generic pa
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .DEFAULT_GOAL := help
-.PHONY: help venv sysdeps report test lab clean
+.PHONY: help venv sysdeps report test lab clean data
 
 help:
 	@echo "quadmodel make targets:"
@@ -36,6 +37,7 @@ help:
 	@echo "  make test      venv, then run the tests with pytest (no TeX needed; PYTEST_ARGS=...)"
 	@echo "  make lab       venv, register the 'Python (quadmodel)' kernel, start JupyterLab on notebooks/"
 	@echo "                 (LAB_ARGS='--no-browser --port 8889' ...)"
+	@echo "  make data      regenerate data/synthetic/*.csv (Appendix A.1, A.3, A.5 flights; seed 0)"
 	@echo "  make clean     remove build/ and the generated figures (keeps $(VENV))"
 
 venv: $(STAMP)
@@ -72,6 +74,10 @@ sysdeps:
 
 report: venv sysdeps
 	$(PY) -m quadmodel report --notebooks notebooks --out build $(REPORT_ARGS)
+
+# The synthetic logs are committed; this regenerates them from the seed (deterministic).
+data: venv
+	$(PY) -m quadmodel.synthetic data/synthetic
 
 test: venv
 	$(PY) -m pytest $(PYTEST_ARGS)
