@@ -16,12 +16,29 @@ only, not on which batch it was computed in (tested: one batch of 4 equals 1 + 3
 Per-run plant parameters: `params` is one `Parameters` or a sequence of B of them (e.g.
 different masses); the controller is one object for the whole batch (typically designed for
 the nominal parameters: model mismatch is then what the batch explores).
+
+Integration: `quadmodel.nonlinear.rk4_zoh`, the RK4 of `nonlinear.rhs` compiled into one loop
+per run (numba), so a sample period costs microseconds per run and a run's numbers never
+depend on the other runs of its batch.
+
+Executors: with ``executor=`` (a ``dask.distributed.Client``, a
+``concurrent.futures.Executor``, or any object whose ``submit(fn, arg)`` returns a future
+with ``result()``), the batch is cut into chunks of `chunk_size` runs, each chunk simulated
+by a `simulate` call on the executor, and the results joined in order. Since noise and
+dropouts are seeded per run, the numbers are those of the local path (tested on a dask
+``LocalCluster``).
+
+Vicon dropouts (`Dropouts`, optional): the motion-capture system sometimes loses the body;
+it then reports the orientation as zero (ch. 8.1.3, Fig. 8.4) and the controller flies on
+that measurement.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -91,6 +108,8 @@ class SimulationResult:
     substeps: int
     noise: bool
     battery: bool
+    #: ``(B, K)``: True where the measurement was a Vicon dropout (None without `Dropouts`).
+    dropout: np.ndarray | None = None
 
     @property
     def n_runs(self) -> int:
@@ -106,7 +125,103 @@ class SimulationResult:
             flat = arr.reshape(B * K, -1)
             for j, n in enumerate(names):
                 cols[n] = flat[:, j]
+        if self.dropout is not None:
+            cols["meas_dropout"] = self.dropout.reshape(B * K)
         return pd.DataFrame(cols)
+
+
+@dataclass(frozen=True)
+class Dropouts:
+    """A seeded model of Vicon losing the body (ch. 8.1.3, Fig. 8.4).
+
+    The report says only that Vicon "lost the orientation of the quad rotor for a short
+    period of time" and that "the orientation is set to zero" then (two such spikes in
+    Fig. 8.4); it gives no rate or duration, so both are parameters here and the defaults
+    are illustrative, not measured. Per run, a dropout starts at each sample with
+    probability ``rate * T`` (so starts are a Bernoulli process of `rate` per second while
+    Vicon tracks); its length in samples is geometric with mean ``mean_duration / T``
+    (at least one sample). During a dropout the measured ``phi, theta, psi`` are exactly 0
+    (no noise: the value Vicon writes), the positions are measured as usual.
+
+    Each run draws its dropouts from its own generator,
+    ``default_rng(SeedSequence(seed, spawn_key=(run, 1)))``, independent of the noise
+    stream ``spawn_key=(run,)``: switching dropouts on does not change the noise, and a
+    run's dropouts depend on ``(seed, run)`` only. A longer simulation extends the same
+    sequence (the first seconds are the same for any `t_final`).
+    """
+
+    #: Dropout starts per second of tracked flight [1/s].
+    rate: float = 0.05
+    #: Mean length of a dropout [s].
+    mean_duration: float = 0.03
+
+    def __post_init__(self) -> None:
+        for name in ("rate", "mean_duration"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+                raise SimulationError(f"Dropouts.{name} must be a number, got {v!r}")
+            if not math.isfinite(v):
+                raise SimulationError(f"Dropouts.{name} must be finite, got {v!r}")
+        if self.rate < 0:
+            raise SimulationError(f"Dropouts.rate must be >= 0 [1/s], got {self.rate}")
+        if self.mean_duration <= 0:
+            raise SimulationError(f"Dropouts.mean_duration must be > 0 [s], got "
+                                  f"{self.mean_duration}")
+
+    def mask(self, run: int, seed: int, n_samples: int, T: float) -> np.ndarray:
+        """``(n_samples,)`` booleans: True at the samples of run `run` that are dropouts."""
+        p_start = self.rate * T
+        if p_start > 1:
+            raise SimulationError(f"Dropouts.rate * T = {p_start:g} is a probability per "
+                                  f"sample and must be <= 1; use rate <= {1 / T:g} 1/s")
+        mask = np.zeros(n_samples, dtype=bool)
+        if p_start == 0:
+            return mask
+        p_len = min(1.0, T / self.mean_duration)     # geometric on {1, 2, ...}: mean 1/p
+        rng = np.random.default_rng(np.random.SeedSequence(int(seed),
+                                                           spawn_key=(int(run), 1)))
+        k = 0
+        while True:
+            k += int(rng.geometric(p_start))          # samples until the next start
+            if k >= n_samples:
+                return mask
+            d = int(rng.geometric(p_len))
+            mask[k:k + d] = True
+            k += d
+
+
+class _RowsOf:
+    """A reference ``r(t)`` restricted to some rows of the batch (for one chunk)."""
+
+    def __init__(self, reference: Callable, rows: np.ndarray, B: int):
+        self.reference, self.rows, self.B = reference, rows, B
+
+    def __call__(self, t: float) -> np.ndarray:
+        value = _as_array(self.reference(t), f"reference({t:g})", 4, self.B)
+        return value[self.rows] if value.ndim == 2 else value
+
+
+def _simulate_chunk(kwargs: dict) -> "SimulationResult":
+    """One chunk of an executor batch: `simulate` on the local path (module level, so that
+    process-based executors can pickle it)."""
+    return simulate(**kwargs)
+
+
+def _default_chunk_size(executor, B: int) -> int:
+    """``ceil(B / workers)``: dask's worker count, a concurrent.futures executor's
+    ``_max_workers``, else the machine's cores."""
+    workers = None
+    nthreads = getattr(executor, "nthreads", None)
+    if callable(nthreads):
+        try:
+            workers = len(nthreads())
+        except Exception:              # not a dask client after all
+            workers = None
+    if not workers:
+        workers = getattr(executor, "_max_workers", None)
+    if not isinstance(workers, int) or workers < 1:
+        workers = os.cpu_count() or 1
+    return max(1, -(-B // workers))
 
 
 def _as_array(value, name: str, n: int, B: int | None) -> np.ndarray:
@@ -168,7 +283,8 @@ def simulate(controller, reference, t_final: float, *,
              params: Parameters | Sequence[Parameters] | None = None,
              position=None, x0=None, runs: int | Sequence[int] | None = None,
              seed: int = 0, substeps: int = 10, noise: bool = True, battery: bool = False,
-             record_every: int = 1) -> SimulationResult:
+             record_every: int = 1, dropouts: Dropouts | None = None, executor=None,
+             chunk_size: int | None = None) -> SimulationResult:
     """Fly `controller` on the nonlinear plant for `t_final` seconds.
 
     controller
@@ -194,6 +310,16 @@ def simulate(controller, reference, t_final: float, *,
         the plant sees ``S_col - offset(t)``).
     record_every
         Keep every n-th instant (memory for long batches).
+    dropouts
+        A `Dropouts` model: the controller then receives zero orientation during Vicon
+        dropouts (Fig. 8.4); `SimulationResult.dropout` marks them. Default: none.
+    executor, chunk_size
+        Run the batch as chunks of `chunk_size` runs on `executor` (see the module
+        docstring; default chunk: the batch divided by the executor's workers). Each chunk
+        gets its own controller: a factory is called per chunk, an object is deep-copied,
+        so it must work for any batch size. With a process-based executor the controller,
+        a callable reference and the parameters must be picklable (dask uses cloudpickle,
+        which also takes lambdas). Default: this process, one batch.
     """
     # --- validate ----------------------------------------------------------------------
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
@@ -204,6 +330,8 @@ def simulate(controller, reference, t_final: float, *,
     for name, v in (("noise", noise), ("battery", battery)):
         if not isinstance(v, (bool, np.bool_)):
             raise SimulationError(f"{name} must be True or False, got {v!r}")
+    if dropouts is not None and not isinstance(dropouts, Dropouts):
+        raise SimulationError(f"dropouts must be a Dropouts or None, got {dropouts!r}")
     if params is None:
         plist = None
     elif isinstance(params, Parameters):
@@ -237,34 +365,79 @@ def simulate(controller, reference, t_final: float, *,
     N = int(round(t_final / T))
     if N < 1 or abs(N * T - t_final) > 1e-9:
         raise SimulationError(f"t_final = {t_final} s is not a positive multiple of T = {T} s")
-
-    def ref_at(t: float) -> np.ndarray:
-        value = reference(t) if ref_const is None else ref_const
-        if ref_const is None:
-            value = _as_array(value, f"reference({t:g})", 4, B)
-        return np.array(np.broadcast_to(value, (B, 4)))
+    if dropouts is not None and dropouts.rate * T > 1:
+        dropouts.mask(0, 0, 1, T)                       # raises with the explanation
 
     x = np.zeros((B, nonlinear.N_STATES))
     if x0a is not None:
         x[:] = x0a
     elif pos is not None:
         x[:, :3] = pos
+
+    if executor is not None:
+        if not callable(getattr(executor, "submit", None)):
+            raise SimulationError(f"executor must have submit(fn, arg) returning a future "
+                                  f"(dask Client, concurrent.futures), got {executor!r}")
+        if chunk_size is None:
+            chunk_size = _default_chunk_size(executor, B)
+        if (not isinstance(chunk_size, (int, np.integer)) or isinstance(chunk_size, bool)
+                or chunk_size < 1):
+            raise SimulationError(f"chunk_size must be an int >= 1, got {chunk_size!r}")
+        if not (hasattr(controller, "reset") and hasattr(controller, "step")
+                or callable(controller)):
+            _controller(controller)                     # raises the usual message
+        futures = []
+        for lo in range(0, B, int(chunk_size)):
+            idx = np.arange(lo, min(B, lo + int(chunk_size)))
+            if ref_const is None:
+                ref = _RowsOf(reference, idx, B)
+            else:
+                ref = ref_const[idx] if ref_const.ndim == 2 else ref_const
+            ctrl = (copy.deepcopy(controller)
+                    if hasattr(controller, "reset") and hasattr(controller, "step")
+                    else controller)
+            kwargs = dict(controller=ctrl, reference=ref, t_final=t_final,
+                          params=[plist[i] for i in idx] if plist else nominal,
+                          x0=x[idx], runs=run_ids[idx], seed=int(seed),
+                          substeps=int(substeps), noise=bool(noise), battery=bool(battery),
+                          record_every=int(record_every), dropouts=dropouts)
+            futures.append(executor.submit(_simulate_chunk, kwargs))
+        parts = [f.result() for f in futures]
+        first = parts[0]
+        joined = {name: np.concatenate([getattr(r, name) for r in parts])
+                  for name in ("run", "x", "y", "u", "r")}
+        drop = (np.concatenate([r.dropout for r in parts]) if dropouts is not None
+                else None)
+        return SimulationResult(first.t, joined["run"], joined["x"], joined["y"], joined["u"],
+                                joined["r"], int(seed), int(substeps), bool(noise),
+                                bool(battery), drop)
+
     ctrl = _controller(controller)
+    if ref_const is not None:
+        r_const = np.array(np.broadcast_to(ref_const, (B, 4)))
+        r_const.setflags(write=False)         # the same array every step: nobody may edit it
+
+    def ref_at(t: float) -> np.ndarray:
+        if ref_const is not None:
+            return r_const
+        value = _as_array(reference(t), f"reference({t:g})", 4, B)
+        return np.array(np.broadcast_to(value, (B, 4)))
 
     # --- noise: one generator per run, drawn in chunks ---------------------------------
     sigma = np.sqrt(np.broadcast_to(np.asarray(plant.vicon_variance, dtype=float), (B,)))
     gens = [np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(int(i),)))
-            for i in run_ids]
+            for i in run_ids] if noise else []
     chunk = np.zeros((B, 0, 6))
 
     def noise_at(k: int) -> np.ndarray:
         nonlocal chunk
-        if not noise:
-            return np.zeros((B, 6))
         j = k % NOISE_CHUNK
         if j == 0:
             chunk = np.stack([g.standard_normal((NOISE_CHUNK, 6)) for g in gens])
         return sigma[:, None] * chunk[:, j]
+
+    drop = (np.stack([dropouts.mask(int(i), int(seed), N + 1, T) for i in run_ids])
+            if dropouts is not None else None)
 
     # --- loop --------------------------------------------------------------------------
     keep = list(range(0, N + 1, record_every))
@@ -273,10 +446,18 @@ def simulate(controller, reference, t_final: float, *,
     K = len(keep)
     out_x = np.empty((B, K, nonlinear.N_STATES))
     out_y, out_u, out_r = np.empty((B, K, 6)), np.empty((B, K, 4)), np.empty((B, K, 4))
+    # The compiled integrator's inputs, built once: parameters (19, B), two state buffers
+    # used in turn (row 0 start, row 1 end of the sample period), the held sticks.
+    P = nonlinear.kernel_parameters(plant, B)
+    h = T / substeps
+    bufs = (np.empty((2, B, nonlinear.N_STATES)), np.empty((2, B, nonlinear.N_STATES)))
+    u_hold = np.empty((1, B, 4))
     slot = 0
     for k in range(N + 1):
         t = k * T
-        y = x[:, :6] + noise_at(k)
+        y = x[:, :6] + noise_at(k) if noise else x[:, :6].copy()
+        if drop is not None:
+            y[drop[:, k], 3:] = 0.0
         r = ref_at(t)
         if k == 0:
             ctrl.reset(y)
@@ -289,10 +470,14 @@ def simulate(controller, reference, t_final: float, *,
             slot += 1
         if k == N:
             break
-        x = nonlinear.open_loop(x, u[None], plant, "S_col", substeps, t, battery)[1]
+        u_hold[0] = u
+        buf = bufs[k % 2]
+        nonlinear.rk4_zoh(x, u_hold, P, h, int(substeps), t, True, bool(battery), out=buf)
+        x = buf[1]
         if not np.all(np.isfinite(x)):
             bad = run_ids[~np.all(np.isfinite(x), axis=1)]
             raise SimulationError(f"state became non-finite at t = {t + T:g} s in run(s) "
                                   f"{bad.tolist()}")
     return SimulationResult(np.asarray(keep) * T, run_ids.copy(), out_x, out_y, out_u, out_r,
-                            int(seed), int(substeps), bool(noise), bool(battery))
+                            int(seed), int(substeps), bool(noise), bool(battery),
+                            drop[:, keep] if drop is not None else None)

@@ -1,6 +1,7 @@
 """Closed-loop simulation (quadmodel.simulate) and the LQ runtime controller.
 
-The nonlinear plant costs ~0.13 ms per right-hand side at any small batch size, so runs are
+The compiled plant costs a few microseconds per run and sample period; what remains is the
+controllers' numpy arithmetic (~0.4 ms per step at any small batch size), so runs are still
 batched where possible and short.
 """
 
@@ -10,7 +11,7 @@ import pytest
 
 from quadmodel import closedloop, controllers, lq
 from quadmodel.controllers import LQController, LQControllerError, PIDController, rotate_xy
-from quadmodel.simulate import SimulationError, simulate
+from quadmodel.simulate import Dropouts, SimulationError, simulate
 
 
 def _linear_response(p, design, refs, t):
@@ -221,3 +222,125 @@ def test_result_frame_and_factory(p, design):
     assert {"t", "x", "psi", "v1", "meas_x", "meas_psi", "x_ref", "S_col"} <= set(df.columns)
     assert len(df.columns) == 2 + 15 + 6 + 4 + 4
     assert np.array_equal(df.loc[df["run"] == 1, "x"], res.x[1, :, 0])
+
+
+def _sweep_kwargs(p, design):
+    """A small sweep exercising every per-run input: masses, references r(t) of shape
+    (B, 4), start positions, noise and dropouts."""
+    B = 5
+    refs = np.array([[0.3 * i, -0.2, -1.0 + 0.1 * i, 0.2 * i] for i in range(B)])
+    return dict(controller=LQController(p, design),
+                reference=lambda t: refs * min(1.0, t),
+                t_final=0.5, params=[p.replace(m=0.38 + 0.01 * i) for i in range(B)],
+                position=np.column_stack([np.zeros(B), np.zeros(B), -np.ones(B)]),
+                runs=[3, 9, 1, 4, 7], seed=5, substeps=2,
+                dropouts=Dropouts(rate=8.0, mean_duration=0.02))
+
+
+def _assert_same(a, b):
+    for name in ("t", "run", "x", "y", "u", "r", "dropout"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def test_executor_dask_local_cluster_equals_local(p, design):
+    """The same sweep on a dask LocalCluster (2 workers; threads, which need no process
+    start-up and no pickling of the test's lambda) in chunks of 2 runs: the numbers are the
+    local path's bit for bit, because noise and dropouts are seeded per run."""
+    distributed = pytest.importorskip("dask.distributed")
+    kw = _sweep_kwargs(p, design)
+    local = simulate(**kw)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        fresh = LQController(p, design)
+        remote = simulate(**dict(kw, controller=fresh), executor=client, chunk_size=2)
+        default_chunks = simulate(**kw, executor=client)         # ceil(5 / 2 workers)
+    _assert_same(local, remote)
+    _assert_same(local, default_chunks)
+    assert local.dropout.any()                                   # the sweep had dropouts
+    # The controller passed in was copied per chunk, never stepped itself.
+    assert fresh.batch_shape is None
+
+
+def test_executor_protocol_and_errors(p, design):
+    """Any object with submit(fn, arg) -> future works (here concurrent.futures threads,
+    and a factory for the controller); bad executors and chunk sizes are refused."""
+    import pickle
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    kw = _sweep_kwargs(p, design)
+    kw["controller"] = lambda: LQController(p, design)
+    local = simulate(**kw)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        _assert_same(local, simulate(**kw, executor=pool, chunk_size=3))
+    # Worker processes get the chunk function and its arguments pickled (plain pickle: a
+    # constant reference, no lambdas). A process pool costs ~20 s of imports here, so the
+    # round trip is checked with an executor that pickles and runs in this process.
+    class PicklingExecutor:
+        def submit(self, fn, arg):
+            fn, arg = pickle.loads(pickle.dumps((fn, arg)))
+            done = Future()
+            done.set_result(fn(arg))
+            return done
+
+    kw_p = dict(kw, reference=[0.5, 0.0, -1.0, 0.1], controller=LQController(p, design))
+    _assert_same(simulate(**kw_p), simulate(**kw_p, executor=PicklingExecutor(), chunk_size=3))
+    with pytest.raises(SimulationError, match="submit"):
+        simulate(**kw, executor=object())
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        with pytest.raises(SimulationError, match="chunk_size"):
+            simulate(**kw, executor=pool, chunk_size=0)
+
+
+def test_dropout_model_is_seeded_and_has_the_stated_statistics():
+    """Per run: starts at `rate` per second of tracking, geometric lengths with mean
+    `mean_duration` (checked on 2000 s), depending on (seed, run) only, and a prefix of
+    the longer record."""
+    T, n = 0.01, 200_000
+    d = Dropouts(rate=0.5, mean_duration=0.05)
+    m = d.mask(run=3, seed=1, n_samples=n, T=T)
+    assert np.array_equal(m, d.mask(3, 1, n, T))
+    assert np.array_equal(m[:1000], d.mask(3, 1, 1000, T))
+    assert not np.array_equal(m, d.mask(4, 1, n, T))
+    assert not np.array_equal(m, d.mask(3, 2, n, T))
+    edges = np.diff(m.astype(int))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    lengths = (ends - starts[:ends.size]) * T
+    tracked = (~m).sum() * T
+    assert starts.size / tracked == pytest.approx(d.rate, rel=0.1)   # ~1000 events
+    assert lengths.mean() == pytest.approx(d.mean_duration, rel=0.1)
+    assert not Dropouts(rate=0.0).mask(0, 0, n, T).any()
+    for bad, match in ((dict(rate=-1.0), "rate"), (dict(mean_duration=0.0), "mean_duration"),
+                       (dict(rate=float("nan")), "finite"), (dict(rate="1"), "number")):
+        with pytest.raises(SimulationError, match=match):
+            Dropouts(**bad)
+    with pytest.raises(SimulationError, match="rate <= 100"):
+        Dropouts(rate=150.0).mask(0, 0, 10, T)
+
+
+def test_dropouts_reach_the_controller(p, design):
+    """During a dropout the measured orientation is exactly 0 and the positions are
+    measured as usual; the noise stream is the one without dropouts; the LQ controller
+    flies on the zeroed angles (its sticks differ from the first dropout on)."""
+    ctrl = LQController(p, design)
+    x0 = np.zeros(15)
+    x0[[2, 5]] = -1.0, 0.5                                  # hover at z = -1 with yaw 0.5
+    kw = dict(params=p, x0=x0, seed=2, substeps=2)
+    ref = [0.0, 0.0, -1.0, 0.5]
+    plain = simulate(ctrl, ref, 2.0, **kw)
+    lost = simulate(ctrl, ref, 2.0, dropouts=Dropouts(rate=2.0, mean_duration=0.05), **kw)
+    assert plain.dropout is None and lost.dropout.shape == lost.x.shape[:2]
+    d = lost.dropout[0]
+    first = np.flatnonzero(d)[0]
+    assert d.sum() >= 3
+    assert np.all(lost.y[0, d, 3:] == 0.0)
+    assert np.all(lost.y[0, ~d, 5] != 0.0)
+    # Positions: true position + the same noise as without dropouts.
+    noise_lost = lost.y[0, :, :3] - lost.x[0, :, :3]
+    noise_plain = plain.y[0, :, :3] - plain.x[0, :, :3]
+    np.testing.assert_allclose(noise_lost, noise_plain, rtol=0, atol=1e-12)
+    assert np.array_equal(lost.u[0, :first], plain.u[0, :first])
+    assert np.abs(lost.u[0, first] - plain.u[0, first]).max() > 1.0
+    assert "meas_dropout" in lost.to_frame().columns
+    with pytest.raises(SimulationError, match="Dropouts"):
+        simulate(ctrl, ref, 0.05, dropouts=0.1, **kw)
