@@ -9,13 +9,14 @@ is modified; every rejection names the column, the row and the fix.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import cmath
+import math
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-import control as ct
 import numpy as np
 import pandas as pd
-from scipy import signal, stats
+from scipy import linalg, signal, stats
 from scipy.optimize import least_squares
 
 LOG_COLUMNS = ("t", "x", "y", "z", "phi", "theta", "psi", "S_phi", "S_theta", "S_col", "S_psi")
@@ -184,15 +185,55 @@ def body_rates(log: pd.DataFrame, cutoff_hz: float = 25.0, zero_phase: bool = Tr
 
 # --- 4. output-error fit of eq. 4.1 --------------------------------------------------------
 
+def zoh(b0: float, den: tuple[float, ...], T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator (coefficients of ``z^-k``) of ``b0 / (s^n + den[0] s^(n-1)
+    + ... + den[-1])`` sampled with a zero-order hold at `T` [s], as
+    ``control.c2d(..., method="zoh")``.
+
+    Orders 1 and 2 in closed form (the ZOH equivalent reproduces the step response at the
+    samples: ``b1 = y_step(T)`` and the DC gain fixes ``b2``), about a thousand times cheaper
+    than ``control.c2d`` inside the least-squares loop and free of its root-finding error at
+    repeated poles. Higher orders from the matrix exponential of ``[[A, B], [0, 0]] T``.
+    """
+    den = tuple(float(d) for d in den)
+    n = len(den)
+    if n == 1:
+        a = den[0]
+        gain = -math.expm1(-a * T) / a if a != 0 else T          # (1 - e^{-aT}) / a
+        return np.array([0.0, b0 * gain]), np.array([1.0, -math.exp(-a * T)])
+    if n == 2 and den[1] != 0:
+        a1, a0 = den
+        mu = -0.5 * a1
+        x = cmath.sqrt(mu * mu - a0) * T        # the poles are mu +- x / T, real or not
+        e1, e2 = cmath.exp(mu * T + x), cmath.exp(mu * T - x)
+        # e^{mu T} cosh(x) and e^{mu T} sinh(x) / x without overflow or cancellation.
+        ch = (0.5 * (e1 + e2)).real
+        if abs(x) > 1e-3:
+            shc = ((e1 - e2) / (2.0 * x)).real
+        else:
+            shc = math.exp(mu * T) * (1.0 + (x * x).real / 6.0 + (x ** 4).real / 120.0)
+        d1, d2 = -2.0 * ch, math.exp(-a1 * T)
+        k = b0 / a0
+        b1 = k * (1.0 - ch + mu * T * shc)       # the step response at t = T
+        return np.array([0.0, b1, k * (1.0 + d1 + d2) - b1]), np.array([1.0, d1, d2])
+    M = np.zeros((n + 1, n + 1))
+    M[0, :n] = -np.asarray(den) * T
+    M[1:n, :n - 1] = np.eye(n - 1) * T
+    M[0, n] = T
+    E = linalg.expm(M)
+    Ad, Bd = E[:n, :n], E[:n, n]
+    C = np.zeros(n)
+    C[-1] = b0
+    # Matrix determinant lemma: C adj(zI - Ad) Bd = det(zI - Ad + Bd C) - det(zI - Ad).
+    den_d = np.poly(Ad).real
+    return np.poly(Ad - np.outer(Bd, C)).real - den_d, den_d
+
+
 def simulate_tf(b0: float, den: tuple[float, ...], u: np.ndarray, T: float, delay: int = 0
                 ) -> np.ndarray:
-    """Response of ``b0 / (s^n + ...)`` (ZOH-sampled with ``control.c2d``) to the stick
-    sequence `u` held over each sample, from rest, delayed by `delay` samples."""
-    sysd = ct.c2d(ct.tf([b0], [1.0, *den]), T, method="zoh")
-    num, dend = np.asarray(sysd.num[0][0], float), np.asarray(sysd.den[0][0], float)
-    # python-control drops the leading zero of the strictly proper numerator; without it
-    # lfilter would let u[k] act on y[k], one sample early.
-    num = np.concatenate([np.zeros(len(dend) - len(num)), num])
+    """Response of ``b0 / (s^n + ...)`` (ZOH-sampled, `zoh`) to the input sequence `u` held
+    over each sample, from rest, delayed by `delay` samples."""
+    num, dend = zoh(b0, den, T)
     u = np.asarray(u, dtype=float)
     if delay:
         u = np.concatenate([np.zeros(delay), u[:-delay]])
@@ -205,10 +246,77 @@ def fit_percent(y: np.ndarray, y_model: np.ndarray) -> float:
     return float(100.0 * (1.0 - np.linalg.norm(y - y_model) / np.linalg.norm(y - y.mean())))
 
 
+def bartlett_lag(scores: np.ndarray) -> int:
+    """Truncation lag of the Bartlett (Newey-West) kernel from Andrews' (1991, eq. 6.4) AR(1)
+    plug-in rule, ``ceil(1.1447 (alpha N)^(1/3))``, with every column of `scores`
+    ``(N, p)`` scaled to unit variance so each parameter counts equally. Capped at ``N/4``.
+
+    The lag follows the memory of the scores ``J_k r_k``: short for the high-frequency noise
+    of a differentiated Vicon angle, long for slow disturbances.
+    """
+    g = np.asarray(scores, dtype=float)
+    g = (g - g.mean(axis=0)) / np.maximum(g.std(axis=0), 1e-300)
+    num = den = 0.0
+    for c in g.T:
+        rho = float(np.clip(c[1:] @ c[:-1] / (c[:-1] @ c[:-1]), -0.99, 0.99))
+        s2 = float(np.mean((c[1:] - rho * c[:-1]) ** 2))
+        num += 4.0 * rho ** 2 * s2 ** 2 / ((1.0 - rho) ** 6 * (1.0 + rho) ** 2)
+        den += s2 ** 2 / (1.0 - rho) ** 4
+    n = len(g)
+    return int(min(np.ceil(1.1447 * (num / den * n) ** (1.0 / 3.0)), n // 4))
+
+
+def hac_covariance(J: np.ndarray, r: np.ndarray, lag: int | None = None
+                   ) -> tuple[np.ndarray, int]:
+    """Newey-West (HAC) sandwich covariance of least-squares parameters and the lag used:
+    ``(J'J)^-1 S (J'J)^-1`` with ``S = sum_l w_l sum_k g_k g_{k-l}'``, scores
+    ``g_k = J_k r_k``, Bartlett weights ``w_l = 1 - |l| / (L + 1)`` for ``|l| <= L`` and the
+    small-sample factor ``N / (N - p)``. ``lag=None`` chooses ``L`` by `bartlett_lag`.
+
+    Unlike ``s^2 (J'J)^-1`` it stays consistent when the residuals are coloured, as they
+    are after differentiating and filtering Vicon angles (Appendix A.1).
+    """
+    J = np.asarray(J, dtype=float)
+    r = np.asarray(r, dtype=float)
+    g = J * r[:, None]
+    n, p = J.shape
+    L = bartlett_lag(g) if lag is None else int(lag)
+    if L < 0 or L >= n:
+        raise LogError(f"HAC lag must be in [0, {n - 1}] samples, got {L}")
+    S = g.T @ g
+    for k in range(1, L + 1):
+        G = g[k:].T @ g[:-k]
+        S += (1.0 - k / (L + 1.0)) * (G + G.T)
+    B = np.linalg.pinv(J.T @ J)
+    return B @ S @ B * n / max(n - p, 1), L
+
+
+@dataclass(frozen=True)
+class Validation:
+    """The model of a `Fit` simulated from rest over a held-out segment: times `t` [s],
+    input `u`, measured `y`, simulated `y_model` and the fit % (samples after the first
+    ``order``, as for estimation)."""
+
+    t: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    y_model: np.ndarray
+    fit_percent: float
+
+
+COVARIANCES = ("hac", "white")
+
+
 @dataclass(frozen=True)
 class Fit:
     """Output-error estimate of ``b0 / (s^2 + a1 s + a0)`` (eq. 4.1: phi0, theta1, theta0)
-    or ``b0 / (s + a0)`` (order 1), with standard errors and 95 % intervals."""
+    or ``b0 / (s + a0)`` (order 1), with standard errors and 95 % intervals.
+
+    `covariance` names how the intervals were computed (``"hac"``: Newey-West sandwich with
+    `lag` samples; ``"white"``: ``s^2 (J'J)^-1``); `at_bound` lists bounded parameters
+    (``wn``, ``zeta``) that ended on a bound, whose intervals then mean little. `t` and `y`
+    are the estimation segment's times and measurements, `validation` a held-out check.
+    """
 
     order: int
     params: dict[str, float]
@@ -220,6 +328,13 @@ class Fit:
     residuals: np.ndarray
     y_model: np.ndarray
     u: np.ndarray
+    T: float = 1.0 / RATE_HZ
+    covariance: str = "hac"
+    lag: int = 0
+    at_bound: tuple[str, ...] = ()
+    t: np.ndarray | None = None
+    y: np.ndarray | None = None
+    validation: Validation | None = None
 
     @property
     def dc_gain(self) -> float:
@@ -227,18 +342,25 @@ class Fit:
 
     @property
     def natural_frequency(self) -> float:
+        """``sqrt(a0)`` [rad/s] (order 2)."""
         return float(np.sqrt(self.params["a0"])) if self.order == 2 else float("nan")
 
     @property
     def damping(self) -> float:
+        """``a1 / (2 sqrt(a0))`` (order 2)."""
         if self.order != 2:
             return float("nan")
         return float(self.params["a1"] / (2.0 * np.sqrt(self.params["a0"])))
 
+    @property
+    def validation_fit_percent(self) -> float | None:
+        return None if self.validation is None else self.validation.fit_percent
+
 
 def _arx_start(u: np.ndarray, y: np.ndarray, T: float, order: int) -> np.ndarray:
     """Continuous ``[b0, a...]`` from a least-squares ARX fit, poles mapped by ``s = ln z / T``;
-    a well-damped 20 rad/s guess where the ARX poles are not real and stable."""
+    where the ARX poles are not real and stable, a critically damped guess at ``0.2 / T``
+    rad/s (20 rad/s at the Vicon's 100 Hz)."""
     n = order
     rows = np.column_stack([-y[n - k - 1:len(y) - k - 1] for k in range(n)]
                            + [u[n - k - 1:len(u) - k - 1] for k in range(n)])
@@ -251,19 +373,128 @@ def _arx_start(u: np.ndarray, y: np.ndarray, T: float, order: int) -> np.ndarray
         dc = b_d.sum() / (1.0 + a_d.sum())
         b0 = dc * den[-1]
     else:
-        den = np.array([40.0, 400.0]) if n == 2 else np.array([20.0])
+        w = 0.2 / T
+        den = np.array([2.0 * w, w * w]) if n == 2 else np.array([w])
         b0 = 0.0
     return np.concatenate([[b0], den])
 
 
-def fit_oe(u, y, T: float = 1.0 / RATE_HZ, order: int = 2, delay: int = 0) -> Fit:
-    """Output-error (PEM with OE noise model) fit of eq. 4.1-4.3: minimise
-    ``sum_k (y[k] - H(theta) * u[k])^2`` over ``k > order`` with Levenberg-Marquardt
-    (``scipy.optimize.least_squares``), denominators in log space so they stay positive.
+def _check_bounds(bounds: dict | None, order: int) -> dict | None:
+    """Bounds as ``{"wn": (lo, hi), "zeta": (lo, hi)}`` with defaults for a missing key; for
+    order 1, ``wn`` bounds the pole ``a0`` [rad/s] and ``zeta`` is ignored."""
+    if bounds is None:
+        return None
+    unknown = set(bounds) - {"wn", "zeta"}
+    if unknown or not bounds:
+        raise LogError(f"bounds may give 'wn' [rad/s] and 'zeta', got {sorted(bounds)}; "
+                       "e.g. bounds={'wn': (10, 1000), 'zeta': (0.2, 3)}")
+    out = {}
+    for k in ("wn", "zeta") if order == 2 else ("wn",):
+        lo, hi = bounds.get(k, (1e-6, np.inf))
+        if not (0 < lo < hi):
+            raise LogError(f"bounds[{k!r}] = ({lo}, {hi}) must satisfy 0 < low < high")
+        out[k] = (float(lo), float(hi))
+    return out
 
-    The covariance is ``s^2 (J'J)^-1`` at the optimum (``s^2`` the residual variance with
-    ``N - n_params`` degrees of freedom), carried to the natural parameters by the delta
-    method; intervals use Student's t.
+
+def _fit_one(u, y, T, order, delay, covariance, lag, bounds) -> Fit:
+    start = _arx_start(u, y, T, order)
+    names = ["b0", "a1", "a0"] if order == 2 else ["b0", "a0"]
+    if start[0] == 0.0:
+        start[0] = np.dot(u, y) / np.dot(u, u) * start[-1]
+    if bounds is None:
+        # Log-space denominators keep the model stable without bounds.
+        def natural(theta):
+            return np.concatenate([[theta[0]], np.exp(theta[1:])])
+
+        def grad(theta):            # d natural / d theta, for the delta method
+            return np.diag(np.concatenate([[1.0], np.exp(theta[1:])]))
+
+        x0 = np.concatenate([[start[0]], np.log(np.maximum(start[1:], 1e-3))])
+        lo, hi = None, None
+    else:
+        # (b0, wn, zeta) or (b0, a0): eq. 4.1 through a1 = 2 zeta wn, a0 = wn^2.
+        if order == 2:
+            def natural(theta):
+                return np.array([theta[0], 2 * theta[2] * theta[1], theta[1] ** 2])
+
+            def grad(theta):
+                b0, wn, zeta = theta
+                return np.array([[1, 0, 0], [0, 2 * zeta, 2 * wn], [0, 2 * wn, 0]], float)
+
+            wn0 = np.sqrt(max(start[2], 1e-6))
+            x0 = np.array([start[0], wn0, start[1] / (2 * wn0)])
+            lo = np.array([-np.inf, bounds["wn"][0], bounds["zeta"][0]])
+            hi = np.array([np.inf, bounds["wn"][1], bounds["zeta"][1]])
+        else:
+            def natural(theta):
+                return np.asarray(theta, float)
+
+            def grad(theta):
+                return np.eye(2)
+
+            x0 = np.array(start, float)
+            lo = np.array([-np.inf, bounds["wn"][0]])
+            hi = np.array([np.inf, bounds["wn"][1]])
+        span = np.where(np.isfinite(hi), hi - lo, 0.0)
+        x0 = np.clip(x0, lo + 1e-6 * span, hi - 1e-6 * span)
+        # Natural b0 scales with a0: keep the DC gain of the start when clipping moved a0.
+        x0[0] = start[0] / start[-1] * natural(x0)[-1]
+
+    def residual(theta: np.ndarray) -> np.ndarray:
+        values = natural(theta)
+        return (y - simulate_tf(values[0], tuple(values[1:]), u, T, delay))[order:]
+
+    if lo is None:
+        sol = least_squares(residual, x0, method="lm", xtol=1e-12, ftol=1e-12)
+        at_bound: tuple[str, ...] = ()
+    else:
+        sol = least_squares(residual, x0, method="trf", bounds=(lo, hi), xtol=1e-12,
+                            ftol=1e-12, x_scale="jac")
+        inner = ["wn", "zeta"] if order == 2 else ["wn"]
+        at_bound = tuple(k for k, v, a, b in zip(inner, sol.x[1:], lo[1:], hi[1:])
+                         if np.isclose(v, a, rtol=1e-6) or np.isclose(v, b, rtol=1e-6))
+    theta = sol.x
+    r = residual(theta)
+    J = sol.jac
+    dof = max(len(r) - len(theta), 1)
+    if covariance == "white":
+        cov_theta, used = float(r @ r) / dof * np.linalg.pinv(J.T @ J), 0
+    else:
+        cov_theta, used = hac_covariance(J, r, lag)
+    D = grad(theta)
+    cov = D @ cov_theta @ D.T
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    values = natural(theta)
+    tq = stats.t.ppf(0.975, dof)
+    params = dict(zip(names, map(float, values)))
+    stderr = dict(zip(names, map(float, se)))
+    ci = {k: (params[k] - tq * stderr[k], params[k] + tq * stderr[k]) for k in names}
+    y_model = simulate_tf(values[0], tuple(values[1:]), u, T, delay)
+    poles = tuple(np.roots(np.concatenate([[1.0], values[1:]])))
+    return Fit(order, params, stderr, ci, poles, fit_percent(y[order:], y_model[order:]),
+               delay, r, y_model, u.copy(), T=float(T), covariance=covariance, lag=int(used),
+               at_bound=at_bound, y=y.copy())
+
+
+def fit_oe(u, y, T: float = 1.0 / RATE_HZ, order: int = 2, delay: int | str = 0, *,
+           covariance: str = "hac", lag: int | None = None, max_delay: int = 10,
+           bounds: dict | None = None) -> Fit:
+    """Output-error (PEM with OE noise model) fit of eq. 4.1-4.3: minimise
+    ``sum_k (y[k] - H(theta) * u[k])^2`` over ``k >= order``, the model simulated from rest
+    by ZOH at `T` [s] with an input delay of `delay` samples.
+
+    - ``delay="auto"`` fits every integer delay ``0..max_delay`` and keeps the one with the
+      smallest residual sum of squares (all fits use the same samples).
+    - Unbounded (default): Levenberg-Marquardt on ``(b0, ln a1, ln a0)``, so the denominator
+      stays positive. ``bounds={"wn": (lo, hi), "zeta": (lo, hi)}`` instead fits
+      ``(b0, wn, zeta)`` by a bounded trust-region method (for data whose excitation stays
+      well below the poles); the result is still reported as eq. 4.1.
+    - ``covariance="hac"`` (default): Newey-West sandwich (`hac_covariance`, lag `lag` or
+      Andrews' rule), honest when the residuals are coloured (differentiated, filtered
+      angles; slow disturbances). ``"white"``: ``s^2 (J'J)^-1`` with ``N - p`` degrees of
+      freedom, right only for white residuals. Both are carried to the natural parameters
+      by the delta method; intervals use Student's t.
     """
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -274,41 +505,39 @@ def fit_oe(u, y, T: float = 1.0 / RATE_HZ, order: int = 2, delay: int = 0) -> Fi
         raise LogError(f"order must be 1 or 2 (eq. 4.1 is second order), got {order}")
     if len(u) < 20 * (order + 1):
         raise LogError(f"{len(u)} samples are too few to fit {order + 1} parameters")
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
+        raise LogError("input or output holds NaN or inf; repair or drop those samples")
     if np.std(u) == 0:
         raise LogError("the input is constant: nothing to identify")
-    start = _arx_start(u, y, T, order)
-    names = ["b0", "a1", "a0"] if order == 2 else ["b0", "a0"]
+    if covariance not in COVARIANCES:
+        raise LogError(f"covariance must be one of {list(COVARIANCES)}, got {covariance!r}")
+    bounds = _check_bounds(bounds, order)
+    if isinstance(delay, str):
+        if delay != "auto":
+            raise LogError(f"delay must be a number of samples or 'auto', got {delay!r}")
+        if not 0 <= max_delay < len(u) // 2:
+            raise LogError(f"max_delay must be in [0, {len(u) // 2}) samples, got {max_delay}")
+        fits = [_fit_one(u, y, T, order, d, covariance, lag, bounds)
+                for d in range(max_delay + 1)]
+        return min(fits, key=lambda f: float(f.residuals @ f.residuals))
+    if int(delay) != delay or not 0 <= delay < len(u) // 2:
+        raise LogError(f"delay must be a whole number of samples in [0, {len(u) // 2}), "
+                       f"got {delay!r}")
+    return _fit_one(u, y, T, order, int(delay), covariance, lag, bounds)
 
-    def unpack(theta: np.ndarray) -> tuple[float, np.ndarray]:
-        return theta[0], np.exp(theta[1:])
 
-    def residual(theta: np.ndarray) -> np.ndarray:
-        b0, den = unpack(theta)
-        return (y - simulate_tf(b0, tuple(den), u, T, delay))[order:]
-
-    x0 = np.concatenate([[start[0]], np.log(np.maximum(start[1:], 1e-3))])
-    if x0[0] == 0.0:
-        x0[0] = np.dot(u, y) / np.dot(u, u) * start[-1]
-    sol = least_squares(residual, x0, method="lm", xtol=1e-12, ftol=1e-12)
-    b0, den = unpack(sol.x)
-    r = residual(sol.x)
-    dof = max(len(r) - len(sol.x), 1)
-    s2 = float(r @ r) / dof
-    J = sol.jac
-    cov_theta = s2 * np.linalg.pinv(J.T @ J)
-    # Natural parameters: b0 directly, a_i = exp(theta_i).
-    grad = np.diag(np.concatenate([[1.0], den]))
-    cov = grad @ cov_theta @ grad.T
-    se = np.sqrt(np.diag(cov))
-    values = np.concatenate([[b0], den])
-    tq = stats.t.ppf(0.975, dof)
-    params = dict(zip(names, map(float, values)))
-    stderr = dict(zip(names, map(float, se)))
-    ci = {k: (params[k] - tq * stderr[k], params[k] + tq * stderr[k]) for k in names}
-    y_model = simulate_tf(b0, tuple(den), u, T, delay)
-    poles = tuple(np.roots(np.concatenate([[1.0], den])))
-    return Fit(order, params, stderr, ci, poles, fit_percent(y[order:], y_model[order:]),
-               delay, r, y_model, u.copy())
+def validate_fit(fit: Fit, u, y, t=None) -> Validation:
+    """`fit`'s model simulated from rest on held-out input `u` against measured `y`."""
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if u.shape != y.shape or u.ndim != 1 or len(u) <= 20 * (fit.order + 1):
+        raise LogError(f"validation input and output must be 1-D, of equal length and longer "
+                       f"than {20 * (fit.order + 1)} samples, got {u.shape} and {y.shape}")
+    den = tuple(fit.params[k] for k in (("a1", "a0") if fit.order == 2 else ("a0",)))
+    y_model = simulate_tf(fit.params["b0"], den, u, fit.T, fit.delay)
+    t = np.arange(len(u)) * fit.T if t is None else np.asarray(t, dtype=float)
+    return Validation(t, u.copy(), y.copy(), y_model,
+                      fit_percent(y[fit.order:], y_model[fit.order:]))
 
 
 @dataclass(frozen=True)
@@ -345,39 +574,180 @@ AXIS_STICK = {"roll": ("S_phi", "w_phi"), "pitch": ("S_theta", "w_theta"),
               "yaw": ("S_psi", "w_psi")}
 
 
-def identify(log: pd.DataFrame, axis: str = "roll", start: float | None = None,
-             stop: float | None = None, order: int = 2, delay: int = 0,
-             repair: bool = True) -> Fit:
-    """The whole pipeline for one axis: validate, repair dropouts, body rates (zero-phase
-    25-Hz filter), then `fit_oe` of stick -> body rate on ``[start, stop)`` seconds from the
-    log's first sample."""
-    if axis not in AXIS_STICK:
-        raise LogError(f"axis must be one of {list(AXIS_STICK)}, got {axis!r}")
-    log = validate_log(log)
-    if repair:
-        log = repair_dropouts(log)
-    rates = body_rates(log)
-    t = log["t"].to_numpy() - log["t"].iloc[0]
+def _segment(t: np.ndarray, span: tuple | None, what: str, min_samples: int) -> np.ndarray:
+    """Boolean mask of ``span[0] <= t < span[1]`` (either end may be None)."""
+    start, stop = (None, None) if span is None else span
+    if start is not None and stop is not None and not start < stop:
+        raise LogError(f"{what} segment [{start}, {stop}) s is empty: start must be before "
+                       "stop")
     keep = np.ones(len(t), dtype=bool)
     if start is not None:
         keep &= t >= start
     if stop is not None:
         keep &= t < stop
-    if keep.sum() < 200:
-        raise LogError(f"segment [{start}, {stop}) s has {int(keep.sum())} samples; "
-                       "choose at least 2 s")
+    if keep.sum() < min_samples:
+        T = float(np.median(np.diff(t))) if len(t) > 1 else float("nan")
+        raise LogError(f"{what} segment [{start}, {stop}) s has {int(keep.sum())} samples; "
+                       f"choose at least {min_samples} ({min_samples * T:.3g} s); the log "
+                       f"spans [0, {t[-1]:.3g}] s")
+    return keep
+
+
+def fit_columns(frame: pd.DataFrame, input: str, output: str, *, time: str = "t",
+                start: float | None = None, stop: float | None = None,
+                validate: tuple[float, float] | None = None, order: int = 2,
+                delay: int | str = 0, max_delay: int = 10, covariance: str = "hac",
+                lag: int | None = None, bounds: dict | None = None,
+                min_samples: int = 200) -> Fit:
+    """`fit_oe` of column `output` against column `input` of a uniformly sampled tidy
+    `frame` (any pair: stick -> body rate for a Vicon log, rate command -> gyro rate for a
+    Betaflight log) on ``[start, stop)`` seconds from the first sample of column `time`.
+
+    ``validate=(start, stop)`` holds out a second segment: the fitted model is simulated from
+    rest over it and its fit % stored in ``Fit.validation``. The returned `Fit` carries the
+    segment's times ``t`` [s from the first sample] and measurements ``y``.
+    """
+    if not isinstance(frame, pd.DataFrame):
+        raise LogError(f"frame must be a pandas DataFrame, got {type(frame).__name__}")
+    missing = [c for c in (time, input, output) if c not in frame.columns]
+    if missing:
+        raise LogError(f"frame has no column(s) {missing}; its columns are "
+                       f"{list(frame.columns)}")
+    t = frame[time].to_numpy(dtype=float)
+    t = t - t[0]
+    dt = np.diff(t)
+    T = float(np.median(dt))
+    if not np.all(np.abs(dt - T) <= 0.05 * T):
+        row = int(np.flatnonzero(np.abs(dt - T) > 0.05 * T)[0]) + 1
+        raise LogError(f"column {time!r}, row {row}: sampling interval {dt[row - 1]:.4g} s, "
+                       f"median {T:.4g} s; resample the frame to a uniform rate")
+    u_all = frame[input].to_numpy(dtype=float)
+    y_all = frame[output].to_numpy(dtype=float)
+    keep = _segment(t, (start, stop), "estimation", min_samples)
+    fit = fit_oe(u_all[keep], y_all[keep], T, order, delay, covariance=covariance, lag=lag,
+                 max_delay=max_delay, bounds=bounds)
+    validation = None
+    if validate is not None:
+        if len(validate) != 2:
+            raise LogError(f"validate must be (start, stop) in s, got {validate!r}")
+        held = _segment(t, tuple(validate), "validation", min_samples)
+        validation = validate_fit(fit, u_all[held], y_all[held], t[held])
+    return replace(fit, t=t[keep], validation=validation)
+
+
+def body_rate_frame(log: pd.DataFrame, repair: bool = True) -> pd.DataFrame:
+    """A validated log (dropouts repaired when `repair`) with the body rates ``w_phi,
+    w_theta, w_psi`` [rad/s] of `body_rates` added: the tidy input of `fit_columns`."""
+    log = validate_log(log)
+    if repair:
+        log = repair_dropouts(log)
+    rates = body_rates(log)
+    return log.assign(**{c: rates[c].to_numpy() for c in ("w_phi", "w_theta", "w_psi")})
+
+
+def identify(log: pd.DataFrame, axis: str = "roll", start: float | None = None,
+             stop: float | None = None, order: int = 2, delay: int | str = 0,
+             repair: bool = True, *, validate: tuple[float, float] | None = None,
+             covariance: str = "hac", bounds: dict | None = None) -> Fit:
+    """The whole pipeline for one axis of a Vicon log: validate, repair dropouts, body rates
+    (zero-phase 25-Hz filter), then `fit_columns` of stick -> body rate (eq. 4.1) on
+    ``[start, stop)`` seconds from the log's first sample."""
+    if axis not in AXIS_STICK:
+        raise LogError(f"axis must be one of {list(AXIS_STICK)}, got {axis!r}")
     stick, rate = AXIS_STICK[axis]
-    T = float(np.median(np.diff(log["t"].to_numpy())))
-    return fit_oe(log[stick].to_numpy()[keep], rates[rate].to_numpy()[keep], T, order, delay)
+    return fit_columns(body_rate_frame(log, repair), stick, rate, start=start, stop=stop,
+                       validate=validate, order=order, delay=delay, covariance=covariance,
+                       bounds=bounds)
+
+
+def identify_axes(frame: pd.DataFrame, pairs: dict[str, tuple[str, str]], *,
+                  orders: tuple[int, ...] = (1, 2),
+                  segments: dict[str, tuple] | None = None,
+                  validate: dict[str, tuple] | None = None,
+                  **options) -> tuple[pd.DataFrame, dict[tuple[str, int], Fit]]:
+    """`fit_columns` for every axis of `pairs` (``axis -> (input, output)``) and every order
+    in `orders`: the tidy table of `fits_table` (one row per axis and order) and the fits
+    keyed ``(axis, order)``. `segments` and `validate` map an axis to its ``(start, stop)``
+    [s]; other keyword `options` go to `fit_columns` (``delay``, ``covariance``, ...)."""
+    segments, validate = segments or {}, validate or {}
+    unknown = (set(segments) | set(validate)) - set(pairs)
+    if unknown:
+        raise LogError(f"segments/validate name axes {sorted(unknown)} that are not in "
+                       f"pairs {list(pairs)}")
+    fits = {}
+    for axis, (u, y) in pairs.items():
+        start, stop = segments.get(axis, (None, None))
+        for order in orders:
+            fits[axis, order] = fit_columns(frame, u, y, start=start, stop=stop,
+                                            validate=validate.get(axis), order=order,
+                                            **options)
+    return fits_table(fits), fits
 
 
 def summary(fit: Fit, axis: str) -> dict:
     """A JSON-ready summary of a fit: parameters, standard errors, intervals, poles,
-    natural frequency, damping, DC gain, fit % and the residual tests."""
+    natural frequency, damping, DC gain, fit % (estimation and validation), delay, the
+    covariance used and the residual tests."""
     tests = residual_tests(fit.residuals, fit.u[fit.order:])
     return {"axis": axis, "order": fit.order, "params": fit.params, "stderr": fit.stderr,
             "ci95": {k: list(v) for k, v in fit.ci95.items()},
             "poles": [{"re": float(np.real(p)), "im": float(np.imag(p))} for p in fit.poles],
             "natural_frequency": fit.natural_frequency, "damping": fit.damping,
-            "dc_gain": fit.dc_gain, "fit_percent": fit.fit_percent, "delay": fit.delay,
+            "dc_gain": fit.dc_gain, "fit_percent": fit.fit_percent,
+            "validation_fit_percent": fit.validation_fit_percent,
+            "delay": fit.delay, "delay_s": fit.delay * fit.T, "T": fit.T,
+            "samples": len(fit.u), "covariance": fit.covariance, "lag": fit.lag,
+            "at_bound": list(fit.at_bound),
             "residuals_white": tests.white, "residuals_independent": tests.independent}
+
+
+def fits_table(fits: dict) -> pd.DataFrame:
+    """One row per fit (keys ``(axis, order)`` or ``axis``): parameters and standard errors
+    (``se_*``), wn [rad/s], zeta, DC gain, fit % (estimation, validation), delay [samples and
+    s], the residual tests and the covariance used."""
+    rows = []
+    for key, fit in fits.items():
+        axis = key[0] if isinstance(key, tuple) else key
+        s = summary(fit, axis)
+        row = {"axis": axis, "order": fit.order}
+        for k in ("b0", "a1", "a0"):
+            row[k] = fit.params.get(k, np.nan)
+            row[f"se_{k}"] = fit.stderr.get(k, np.nan)
+        row.update({k: s[k] for k in ("natural_frequency", "damping", "dc_gain",
+                                      "fit_percent", "validation_fit_percent", "delay",
+                                      "delay_s", "samples", "residuals_white",
+                                      "residuals_independent", "covariance", "lag")})
+        row["at_bound"] = ",".join(fit.at_bound)
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    return table.astype({"validation_fit_percent": float}) if rows else table
+
+
+def plot_fits(fits: dict, title: str = "Model vs measured body rate (cf. Fig. 8.4)",
+              unit: str = "rad/s"):
+    """A figure in the style of Fig. 8.4: per fit (keys axis or ``(axis, order)``) the
+    measured rate and the model's simulated rate against time, validation segments
+    included. Returns the matplotlib figure."""
+    import matplotlib.pyplot as plt
+
+    from quadmodel import plotting
+
+    plotting.use_style()
+    fig, axes = plt.subplots(len(fits), 1, figsize=(7.0, 2.2 * len(fits) + 0.6),
+                             squeeze=False)
+    for ax, (key, fit) in zip(axes[:, 0], fits.items()):
+        label = key if isinstance(key, str) else f"{key[0]} (order {key[1]})"
+        t = fit.t if fit.t is not None else np.arange(len(fit.u)) * fit.T
+        ax.plot(t, fit.y, color="0.55", lw=1.0, label="measured")
+        ax.plot(t, fit.y_model, color="C0", label=f"model, fit {fit.fit_percent:.0f} %")
+        if fit.validation is not None:
+            v = fit.validation
+            ax.plot(v.t, v.y, color="0.55", lw=1.0)
+            ax.plot(v.t, v.y_model, color="C1",
+                    label=f"validation, fit {v.fit_percent:.0f} %")
+        ax.set_ylabel(f"{label} [{unit}]")
+        ax.legend(loc="upper right", ncol=3)
+    axes[-1, 0].set_xlabel("time [s]")
+    axes[0, 0].set_title(title)
+    fig.tight_layout()
+    return fig
