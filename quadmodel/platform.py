@@ -275,7 +275,8 @@ class TrackingReference:
     `yaw_from` [s] and the platform heading from then on (App. A.4.2, step 7);
     ``yaw_from=None``: never. With one path and one `lam` a call returns ``(4,)``; with B
     paths and/or B values of `lam` (broadcast against each other) it returns ``(B, 4)``,
-    one row per run. Build it with `tracking_reference`.
+    one row per run. Build it with `tracking_reference`; `paths` holds each run's path
+    (B entries; a path shared by runs is the same object).
     """
 
     paths: tuple[PlatformPath, ...]
@@ -284,8 +285,10 @@ class TrackingReference:
     psi: float
     yaw_from: float | None
     batched: bool
-    #: ``(B, 5, K)``: x, y, v_1, v_2 and the unwrapped heading of each run's path.
+    #: ``(P, 5, K)``: x, y, v_1, v_2 and the unwrapped heading of each distinct path, and
+    #: ``(B,)``: the path of each run (a batch over lambda keeps one copy of its path).
     samples: np.ndarray
+    path_index: np.ndarray
     T: float
 
     @property
@@ -308,11 +311,12 @@ class TrackingReference:
         k = t / self.T
         kr = round(k)
         if abs(k - kr) < 1e-6:
-            out = np.array(self.samples[:, :, min(max(int(kr), 0), K - 1)])
+            out = self.samples[:, :, min(max(int(kr), 0), K - 1)][self.path_index]
         else:
             j = min(int(k), K - 2)
             w = k - j
-            out = (1 - w) * self.samples[:, :, j] + w * self.samples[:, :, j + 1]
+            out = ((1 - w) * self.samples[:, :, j] + w * self.samples[:, :, j + 1]
+                   )[self.path_index]
         out[:, 4] = wrap_angle(out[:, 4])
         return out
 
@@ -359,10 +363,19 @@ def tracking_reference(path: PlatformPath | Sequence[PlatformPath], lam=1.0, z: 
         yaw_from = _number(yaw_from, "yaw_from", nonnegative=True)
     lam_b = _frozen(np.broadcast_to(lam_a, (B,)))
     K = min(q.t.size for q in paths)
-    one = [np.stack([q.x[:K], q.y[:K], q.vx[:K], q.vy[:K], np.unwrap(q.heading[:K])])
-           for q in paths]
-    samples = _frozen(np.broadcast_to(np.stack(one), (B, 5, K)))
-    return TrackingReference(paths, lam_b, z, psi, yaw_from, batched, samples, paths[0].T)
+    # One copy of the samples per distinct path object, in order of first appearance.
+    distinct: dict[int, PlatformPath] = {}
+    for q in paths:
+        distinct.setdefault(id(q), q)
+    order = {key: j for j, key in enumerate(distinct)}
+    index = np.array(np.broadcast_to([order[id(q)] for q in paths], (B,)), dtype=int)
+    index.setflags(write=False)
+    samples = _frozen(np.stack([
+        np.stack([q.x[:K], q.y[:K], q.vx[:K], q.vy[:K], np.unwrap(q.heading[:K])])
+        for q in distinct.values()]))
+    runs = paths if len(paths) == B else paths * B
+    return TrackingReference(tuple(runs), lam_b, z, psi, yaw_from, batched, samples, index,
+                             paths[0].T)
 
 
 # --- tracking errors and the lambda sweep (ch. 12.1, Table 14.4) --------------------------
@@ -404,15 +417,14 @@ def tracking_errors(result, reference: TrackingReference, *, transient: float = 
         raise PlatformError(f"transient = {transient} s leaves no samples of a "
                             f"{t[-1]:g}-s flight")
     k = np.round(t / reference.T).astype(int)
-    plat = reference.samples[:, :2, :][:, :, k]                       # (B, 2, K)
-    pos = (result.x if signal == "true" else result.y)[:, :, :2].transpose(0, 2, 1)
-    r = plat - pos
+    pos = result.x if signal == "true" else result.y
     rows = []
     for i in range(B):
-        ex = metrics.error_stats(t, r[i, 0], t_start=transient)
-        ey = metrics.error_stats(t, r[i, 1], t_start=transient)
-        ed = metrics.error_stats(t, np.hypot(r[i, 0], r[i, 1]), t_start=transient)
-        q = reference.paths[0] if len(reference.paths) == 1 else reference.paths[i]
+        r = reference.samples[reference.path_index[i], :2][:, k] - pos[i, :, :2].T
+        ex = metrics.error_stats(t, r[0], t_start=transient)
+        ey = metrics.error_stats(t, r[1], t_start=transient)
+        ed = metrics.error_stats(t, np.hypot(r[0], r[1]), t_start=transient)
+        q = reference.paths[i]
         rows.append({"run": int(result.run[i]), "lam": float(reference.lam[i]),
                      "seed": q.seed, "mean_abs_rx": ex.mean_abs, "mean_abs_ry": ey.mean_abs,
                      "max_abs_rx": ex.max_abs, "max_abs_ry": ey.max_abs,

@@ -173,3 +173,27 @@ def test_sweep_rejects_bad_arguments():
         pf.lambda_sweep((1.0,), (0,), ("LQ", "LQ"), duration=1.0)
     with pytest.raises(PlatformError, match="metric"):
         pf.best_lambda(pd.DataFrame(), metric="rmse")
+
+
+def test_reference_keeps_one_copy_per_path_and_leaves_inputs_alone(path):
+    lam = np.array([0.0, 0.5, 1.0])
+    r = pf.tracking_reference(path, lam=lam)
+    assert r.samples.shape[0] == 1 and r.n_runs == 3
+    r(1.0)
+    np.testing.assert_array_equal(lam, [0.0, 0.5, 1.0])
+    other = pf.random_path(120.0, seed=9)
+    r2 = pf.tracking_reference([path, other, path], lam=1.0)
+    assert r2.samples.shape[0] == 2
+    np.testing.assert_array_equal(r2(3.0)[0], r2(3.0)[2])
+
+
+def test_heading_between_samples_does_not_jump_across_pi():
+    # Heading 3.1 rad turning through +-pi: the interpolated yaw reference stays near pi.
+    q = pf.random_path(20.0, seed=2, start=(-0.95, 0.0), heading0=3.1)
+    r = pf.tracking_reference(q, yaw_from=0.0)
+    turning = np.flatnonzero(np.hypot(q.vx, q.vy) == 0)
+    crossing = [k for k in turning[:-1] if abs(q.heading[k + 1] - q.heading[k]) > math.pi]
+    assert crossing, "this path should turn through +-pi"
+    k = crossing[0]
+    mid = r(q.t[k] + q.T / 2)[3]
+    assert abs(abs(mid) - math.pi) < pf.TURN_RATE * q.T
