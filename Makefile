@@ -35,6 +35,7 @@ help:
 	@echo "  make report    venv + sysdeps, then execute all notebooks and write build/html/index.html"
 	@echo "                 and build/quadmodel-report.pdf   (REPORT_ARGS=--no-pdf for HTML only)"
 	@echo "  make test      venv, then run the tests with pytest (no TeX needed; PYTEST_ARGS=...)"
+	@echo "  make bench     venv, then run benchmarks/bench_*.py: one summary line each (logs in build/bench/)"
 	@echo "  make lab       venv, register the 'Python (quadmodel)' kernel, start JupyterLab on notebooks/"
 	@echo "                 (LAB_ARGS='--no-browser --port 8889' ...)"
 	@echo "  make data      regenerate data/synthetic/*.csv (Appendix A.1, A.3, A.5 flights; seed 0)"
@@ -81,6 +82,20 @@ data: venv
 
 test: venv
 	$(PY) -m pytest $(PYTEST_ARGS)
+
+# Each benchmarks/bench_*.py prints its summary line last; that line is shown, the rest of
+# its output (stdout, stderr) stays in build/bench/. Timings are printed, never asserted.
+.PHONY: bench
+bench: venv
+	@mkdir -p build/bench; status=0; \
+	for f in benchmarks/bench_*.py; do \
+	  name=$$(basename $$f .py); \
+	  if $(PY) $$f > build/bench/$$name.out 2> build/bench/$$name.err; then \
+	    echo "$$name: $$(tail -n 1 build/bench/$$name.out)"; \
+	  else \
+	    echo "$$name: FAILED (see build/bench/$$name.err)"; status=1; \
+	  fi; \
+	done; exit $$status
 
 lab: venv
 	$(PY) -m ipykernel install --sys-prefix --name quadmodel --display-name "Python (quadmodel)"
