@@ -17,9 +17,11 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import pandas as pd
+from scipy import stats
 from scipy.optimize import linear_sum_assignment
 
-from quadmodel import calibration, closedloop, forces, linear, lq
+from quadmodel import calibration, closedloop, experiments, forces, linear, lq, sysid
 from quadmodel.parameters import Parameters
 
 DATA = Path(__file__).resolve().parent.parent / "data"
@@ -323,6 +325,48 @@ def _far_zero(p: Parameters) -> Computed:
         closedloop.mimo_zeros(p, None, "printed")).farthest.real))
 
 
+# --- ch. 4, Appendix A.3 and A.5 from the synthetic logs (data/synthetic/README.md) ----------
+# The logs were flown with the default parameters; these entries do not change with --set.
+
+SYNTHETIC = DATA / "synthetic"
+#: Appendix A.1 order of the identification flight: pitch, roll, yaw, 60 s each.
+_ID_WINDOWS = {"roll": (60.0, 120.0), "pitch": (0.0, 60.0), "yaw": (120.0, 180.0)}
+
+
+def _identified_tf(log_name: str) -> Callable[[Parameters], Computed]:
+    """eq. 4.4-4.6 re-identified from a synthetic flight; the input tolerance is each
+    estimate's 95 % interval half-width, so "match" means the printed value lies inside it."""
+    def compute(p: Parameters) -> Computed:
+        log = pd.read_csv(SYNTHETIC / log_name)
+        values, half = [], []
+        for axis, (start, stop) in _ID_WINDOWS.items():
+            fit = sysid.identify(log, axis, start, stop)
+            for k in ("b0", "a1", "a0"):
+                lo, hi = fit.ci95[k]
+                values.append(fit.params[k])
+                half.append((hi - lo) / 2)
+        return Computed(values, half)
+    return compute
+
+
+def _battery_curve(p: Parameters) -> Computed:
+    curve = experiments.battery_curve(pd.read_csv(SYNTHETIC / "battery_hover.csv.gz"))
+    return Computed([curve[k] for k in ("a3", "a2", "a1", "a0")])
+
+
+def _inflow_synthetic(column: str) -> Callable[[Parameters], Computed]:
+    """Mean force/velocity of the synthetic Table A.2 steps; the input tolerance is the 95 %
+    t interval of the mean of the five ratios (their spread, as in the report, is what the
+    table's own scatter shows)."""
+    def compute(p: Parameters) -> Computed:
+        log = pd.read_csv(SYNTHETIC / "inflow_steps.csv")
+        segments = list(pd.read_csv(SYNTHETIC / "inflow_segments.csv").itertuples())
+        ratios = experiments.inflow_table(log, segments).loc[:, column].to_numpy()
+        half = stats.t.ppf(0.975, len(ratios) - 1) * ratios.std(ddof=1) / np.sqrt(len(ratios))
+        return Computed(float(ratios.mean()), float(half))
+    return compute
+
+
 def _phase_lag(p: Parameters) -> Computed:
     return Computed([closedloop.phase_lag(closedloop.tracking(p, None, "intended", a))
                      for a in ("x", "y", "z")])
@@ -368,6 +412,11 @@ COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
     "fig-13.3-zeros-outside": _zeros_outside,
     "fig-13.3-far-zero": _far_zero,
     "ch-14.3-lq-phase-lag": _phase_lag,
+    "eq-4.4-4.6-tf": _identified_tf("identification_flight.csv.gz"),
+    "eq-4.4-4.6-tf-precise": _identified_tf("identification_flight_precise.csv.gz"),
+    "table-A.3-battery": _battery_curve,
+    "A.3-If-synthetic-fit": _inflow_synthetic("ratio_fit"),
+    "A.3-If-synthetic-terminal": _inflow_synthetic("ratio_terminal"),
 }
 
 

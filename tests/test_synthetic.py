@@ -122,3 +122,23 @@ def test_inflow_table_recovers_the_coefficient():
     assert table["ratio_fit"].mean() == pytest.approx(truth, rel=0.15)
     # reading the velocity at the end of the climb overestimates |If|, as it has not settled
     assert np.all(table["ratio_terminal"] < table["ratio_fit"])
+
+
+def test_identification_intervals_are_honest_over_seeds():
+    """Coverage of the 95 % intervals on 20 synthetic flights with the ch. 5.2 noise (20 s
+    per axis) lies between the 0.1 % and 99.9 % binomial quantiles for 180 intervals at
+    p = 0.95: neither too narrow nor too wide."""
+    from scipy import stats
+
+    logs = synthetic.identification_flight(11, duration=60.0, runs=20)
+    truth = synthetic.truth().set_index("axis")
+    windows = {"pitch": (0, 20), "roll": (20, 40), "yaw": (40, 60)}
+    hits = []
+    for log in logs:
+        for axis, (a, b) in windows.items():
+            fit = sysid.identify(log, axis, a, b)
+            for k in ("b0", "a1", "a0"):
+                lo, hi = fit.ci95[k]
+                hits.append(lo <= truth.loc[axis, k] <= hi)
+    n = len(hits)
+    assert stats.binom.ppf(0.001, n, 0.95) <= np.sum(hits) <= stats.binom.ppf(0.999, n, 0.95)
