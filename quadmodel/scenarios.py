@@ -321,28 +321,70 @@ class Campaign:
                                 f"run_campaign(tests=[..., {test}])") from None
 
 
+@dataclass(frozen=True)
+class _Flight:
+    """One `simulate` call of a campaign: tests of equal duration for some controllers.
+    Everything a worker process needs, picklable (references are rebuilt from the numbers)."""
+
+    numbers: tuple[int, ...]
+    controllers: tuple[str, ...]
+    duration: float
+    params: Parameters
+    design: lq.Design
+    gains: PIDGains | None
+    path: object
+    lam: float
+    seed: int
+    substeps: int
+    noise: bool
+    battery: bool
+    record_every: int
+    yaw_dead_zone: float | None
+
+
+def _fly(job: _Flight) -> list[FlightRun]:
+    defs = flight_tests(job.path if 8 in job.numbers else None, job.lam)
+    factories = make_controllers(job.params, job.design, job.gains)
+    wrap = (lambda c: StickDeadZone(c, job.yaw_dead_zone)) if job.yaw_dead_zone else None
+    jobs = [(c, defs[n].reference, run_index(n, c)) for n in job.numbers
+            for c in job.controllers]
+    res = run_batch(jobs, job.duration, factories, params=job.params, seed=job.seed,
+                    substeps=job.substeps, noise=job.noise, battery=job.battery,
+                    record_every=job.record_every, wrap=wrap)
+    return [FlightRun(job.numbers[k // len(job.controllers)], c, res.t, res.x[k], res.y[k],
+                      res.u[k], res.r[k]) for k, (c, _, _) in enumerate(jobs)]
+
+
 def run_campaign(tests: Sequence[int] = (1, 2, 3, 4, 5, 6, 7, 8),
                  controllers: Sequence[str] = CONTROLLERS, *, params: Parameters | None = None,
                  design: lq.Design | None = None, gains: PIDGains | None = None,
                  path=None, path_seed: int = 0, lam: float = 1.0, seed: int = 0,
                  substeps: int = 4, noise: bool = True, battery: bool = True,
                  hover_record_every: int = 5, yaw_dead_zone: float | None = None,
-                 vicon_variance: float | None = FLIGHT_VICON_VARIANCE) -> Campaign:
+                 vicon_variance: float | None = FLIGHT_VICON_VARIANCE,
+                 executor=None) -> Campaign:
     """Fly Tests 1-8 (A.4.1, A.4.2) in simulation with the PID and/or LQ controller.
 
-    One `simulate` call per duration (450 s, 60 s, Test 8): PID and LQ runs share it.
+    Without `executor`: one `simulate` call per duration (450 s, 60 s, Test 8), PID and LQ
+    runs together. With an executor (``concurrent.futures.ProcessPoolExecutor``, or any
+    object with ``submit(fn, arg)`` returning a future): one call per duration and
+    controller, submitted longest first, so the two 450-s hovers run side by side. The
+    cost of a sample is mostly the controllers' Python, so splitting by controller is what
+    parallelises. Results are the same either way (runs are seeded by `run_index`, and each
+    run's arithmetic does not depend on its batch; tested).
+
     `path`: the platform path of Test 8 (default ``platform.random_path(180, path_seed)``).
-    `substeps`: RK4 steps per 10-ms sample (4, i.e. 2.5 ms; see the notebook for the
-    measured effect of halving it). `hover_record_every`: keep every n-th sample of the
-    450-s hovers (the true position is smooth at that scale; Table 14.1 changes by < 1 mm).
-    `yaw_dead_zone`: optional stick band on ``S_psi`` (`StickDeadZone`), both controllers.
-    `vicon_variance`: the plant's measurement noise (module docstring); None keeps
-    ``params.vicon_variance``. The controllers are designed for `params` either way.
+    `substeps`: RK4 steps per 10-ms sample (4, i.e. 2.5 ms; `simulate`'s own tests show
+    1 ms converged to 1e-9 m). `hover_record_every`: keep every n-th sample of the 450-s
+    hovers (the true position varies slowly at that scale). `yaw_dead_zone`: optional
+    stick band on ``S_psi`` (`StickDeadZone`), both controllers. `vicon_variance`: the
+    plant's measurement noise (module docstring); None keeps ``params.vicon_variance``. The
+    controllers are designed for `params` either way (the design does not use the noise).
     """
     tests = _check_choice(tests, (1, 2, 3, 4, 5, 6, 7, 8), "tests")
     controllers = _check_choice(controllers, CONTROLLERS, "controllers")
     p = params or Parameters()
-    factories = make_controllers(p, design, gains)
+    design = design if design is not None else lq.design(p)
     if vicon_variance is not None:
         p = p.replace(vicon_variance=vicon_variance)
     if 8 in tests and path is None:
@@ -350,19 +392,21 @@ def run_campaign(tests: Sequence[int] = (1, 2, 3, 4, 5, 6, 7, 8),
 
         path = platform.random_path(platform.DURATION_TEST8, path_seed, T=p.T)
     defs = flight_tests(path if 8 in tests else None, lam)
-    wrap = (lambda c: StickDeadZone(c, yaw_dead_zone)) if yaw_dead_zone else None
     groups: dict[float, list[int]] = {}
     for n in tests:
         groups.setdefault(defs[n].duration, []).append(n)
-    runs = {}
-    for duration, numbers in groups.items():
-        jobs = [(c, defs[n].reference, run_index(n, c)) for n in numbers for c in controllers]
-        every = hover_record_every if duration >= 450.0 else 1
-        res = run_batch(jobs, duration, factories, params=p, seed=seed, substeps=substeps,
-                        noise=noise, battery=battery, record_every=every, wrap=wrap)
-        for k, (c, _, _) in enumerate(jobs):
-            n = numbers[k // len(controllers)]
-            runs[(n, c)] = FlightRun(n, c, res.t, res.x[k], res.y[k], res.u[k], res.r[k])
+    split = [(c,) for c in controllers] if executor is not None else [controllers]
+    flights = [_Flight(tuple(numbers), cs, duration, p, design, gains,
+                       path if 8 in numbers else None, lam, seed, substeps, noise, battery,
+                       hover_record_every if duration >= 450.0 else 1, yaw_dead_zone)
+               for duration, numbers in sorted(groups.items(), reverse=True)
+               for cs in split]
+    if executor is None:
+        done = [_fly(f) for f in flights]
+    else:
+        done = [fut.result() for fut in [executor.submit(_fly, f) for f in flights]]
+    runs = {(r.test, r.controller): r for batch in done for r in batch}
+    runs = {(n, c): runs[(n, c)] for n in tests for c in controllers}
     settings = dict(seed=seed, substeps=substeps, noise=noise, battery=battery, lam=lam,
                     vicon_variance=p.vicon_variance,
                     hover_record_every=hover_record_every, yaw_dead_zone=yaw_dead_zone)
@@ -661,7 +705,8 @@ def monte_carlo(n: int, *, kind: str = "hover", controllers: Sequence[str] = CON
                 duration: float | None = None, seed: int = 0, params: Parameters | None = None,
                 design: lq.Design | None = None, ranges: dict[str, float] | None = None,
                 path=None, path_seed: int = 0, chunk: int = 50, substeps: int = 4,
-                progress: bool = True) -> pd.DataFrame:
+                progress: bool = True,
+                vicon_variance: float | None = FLIGHT_VICON_VARIANCE) -> pd.DataFrame:
     """Hover (Test 1) or tracking (Test 8) over `n` perturbed plants (`perturbed_parameters`),
     with controllers designed for the nominal `params`: one row per (run, controller) with
     the sampled parameters and the Table 14.1 (x, y, z) or 14.4 (x, y) mean / max |error|.
@@ -669,13 +714,16 @@ def monte_carlo(n: int, *, kind: str = "hover", controllers: Sequence[str] = CON
     `duration` defaults to the test's (450 s hover, 180 s tracking); runs are simulated in
     chunks of `chunk` (one `simulate` call each, PID and LQ together) with a progress bar.
     Run ``i`` uses the noise of run index ``i`` and the platform `path` (default
-    ``platform.random_path(180, path_seed)``) is the same for all runs.
+    ``platform.random_path(180, path_seed)``) is the same for all runs. `vicon_variance`
+    as in `run_campaign`.
     """
     if kind not in ("hover", "tracking"):
         raise ScenarioError(f"kind must be 'hover' or 'tracking', got {kind!r}")
     controllers = _check_choice(controllers, CONTROLLERS, "controllers")
     p = params or Parameters()
     factories = make_controllers(p, design)
+    if vicon_variance is not None:
+        p = p.replace(vicon_variance=vicon_variance)
     plants = perturbed_parameters(n, seed, p, ranges)
     if kind == "tracking":
         if path is None:

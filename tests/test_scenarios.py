@@ -198,3 +198,39 @@ def test_ch11_table_on_the_nonlinear_model(p, design):
     window = scenarios.table_11_1(sims, final="window").set_index(["case", "axis"])
     assert window.loc[("Fig. 11.10 (yaw 0)", "x"), "settled"]
     assert 2.5 < window.loc[("Fig. 11.10 (yaw 0)", "x"), "settling_time"] < 4.0
+
+
+def test_monte_carlo_rows_and_chunking(p, design):
+    """One row per (plant, controller) with the sampled parameters; the numbers do not
+    depend on the chunk size (runs are seeded by index)."""
+    kw = dict(kind="hover", duration=0.3, seed=2, params=p, design=design, substeps=1,
+              progress=False)
+    a = scenarios.monte_carlo(3, chunk=3, **kw)
+    b = scenarios.monte_carlo(3, chunk=2, **kw)
+    assert len(a) == 6 and list(a["controller"][:2]) == ["PID", "LQ"]
+    assert {"m", "b0_phi", "a0_psi", "mean_abs_z", "max_abs_x"} <= set(a.columns)
+    pd.testing.assert_frame_equal(a, b)
+    assert np.allclose(a["m"].iloc[::2], [q.m for q in scenarios.perturbed_parameters(
+        3, 2, p.replace(vicon_variance=scenarios.FLIGHT_VICON_VARIANCE))])
+    with pytest.raises(ScenarioError, match="kind"):
+        scenarios.monte_carlo(1, kind="steps")
+
+
+def test_campaign_with_an_executor_gives_the_same_runs(p, design, monkeypatch):
+    """Split by controller on an executor (threads here; processes in the notebook) or
+    batched together: the same numbers, bit for bit. Tests 3 and 6 are cut to 0.4 s."""
+    import dataclasses
+    from concurrent.futures import ThreadPoolExecutor
+
+    full = scenarios.flight_tests
+    monkeypatch.setattr(scenarios, "flight_tests", lambda path=None, lam=1.0: {
+        n: dataclasses.replace(t, duration=0.4) for n, t in full(path, lam).items()})
+    kw = dict(params=p, design=design, seed=5, substeps=1)
+    together = scenarios.run_campaign(tests=(3, 6), **kw)
+    with ThreadPoolExecutor(2) as ex:
+        apart = scenarios.run_campaign(tests=(3, 6), executor=ex, **kw)
+    assert list(together.runs) == list(apart.runs) == [(3, "PID"), (3, "LQ"), (6, "PID"),
+                                                       (6, "LQ")]
+    for key, run in together.runs.items():
+        assert np.array_equal(run.x, apart.runs[key].x)
+        assert np.array_equal(run.u, apart.runs[key].u)
