@@ -2,13 +2,12 @@
 100-Hz identification log with `quadmodel.sysid.identify`, against sippy_unipi's output-error
 identification on the same segments (the estimator of tests/test_sysid_crosscheck.py).
 
-    python benchmarks/bench_sysid.py [--log FILE | --stand-in] [--repeats 3]
-                                     [--independent-repeats 1] [--no-independent]
+    python benchmarks/bench_sysid.py [--log FILE] [--repeats 3] [--independent-repeats 1]
+                                     [--no-independent]
 
 The log is the synthetic Appendix A.1 flight (`quadmodel.synthetic.identification_flight`,
-seed 0: pitch 0-60 s, roll 60-120 s, yaw 120-180 s), a tidy CSV/Parquet log given with
-``--log``, or with ``--stand-in`` a log made here directly from eq. 4.4-4.6. Generating the
-log is not timed. Times are the best of the repeats (``time.perf_counter``) and are not
+seed 0: pitch 0-60 s, roll 60-120 s, yaw 120-180 s) or a tidy CSV/Parquet log of the same
+protocol given with ``--log``. Generating the log is not timed. Times are the best of the repeats (``time.perf_counter``) and are not
 asserted anywhere; the last line printed is the one-line summary.
 """
 
@@ -25,49 +24,11 @@ from scipy import signal
 
 from quadmodel import sysid
 from quadmodel.parameters import Parameters
+from quadmodel.synthetic import identification_flight
 
 #: Appendix A.1, step 5: the part of the flight in which each axis is actuated [s].
 SEGMENTS = {"pitch": (0.0, 60.0), "roll": (60.0, 120.0), "yaw": (120.0, 180.0)}
 AXIS_OF = {"roll": "phi", "pitch": "theta", "yaw": "psi"}
-
-
-def stand_in_log(seed: int = 0, p: Parameters | None = None) -> pd.DataFrame:
-    """A 180-s, 100-Hz tidy log whose body rates follow eq. 4.4-4.6 exactly (open loop, ZOH
-    sampled, no pilot), the actuated stick in each part band-limited 0.3-3 Hz with standard
-    deviation 35, the others zero; Euler angles integrated from the body rates through the
-    inverse of eq. 3.7, with the Vicon noise of ch. 5.2 and six orientation dropouts."""
-    p = p or Parameters()
-    rng = np.random.default_rng(seed)
-    n = int(round(180.0 / p.T))
-    t = np.arange(n) * p.T
-    sticks = {"S_phi": np.zeros(n), "S_theta": np.zeros(n), "S_psi": np.zeros(n)}
-    b, a = signal.butter(2, (0.3, 3.0), btype="bandpass", fs=1.0 / p.T)
-    for axis, (start, stop) in SEGMENTS.items():
-        part = slice(int(start / p.T), int(stop / p.T))
-        w = signal.lfilter(b, a, rng.standard_normal(part.stop - part.start + 500))[500:]
-        sticks[f"S_{AXIS_OF[axis]}"][part] = np.clip(35.0 * w / np.std(w), -100, 100)
-    rates = []
-    for ang in ("phi", "theta", "psi"):
-        b0, a1, a0 = p.transfer_function(ang)
-        G = ct.c2d(ct.tf([b0], [1.0, a1, a0]), p.T, method="zoh")
-        rates.append(ct.forced_response(G, U=sticks[f"S_{ang}"]).outputs)
-    w_b = np.column_stack(rates)
-    angles = np.zeros((n, 3))
-    for k in range(n - 1):
-        phi, theta, _ = angles[k]
-        # Euler rates from body rates, the inverse of bH_e (eq. 3.7).
-        wp, wt, ws = w_b[k]
-        psi_d = (np.sin(phi) * wt + np.cos(phi) * ws) / np.cos(theta)
-        theta_d = np.cos(phi) * wt - np.sin(phi) * ws
-        phi_d = wp + np.sin(theta) * psi_d
-        angles[k + 1] = angles[k] + p.T * np.array([phi_d, theta_d, psi_d])
-    angles = angles + rng.normal(0.0, np.sqrt(p.vicon_variance), size=angles.shape)
-    angles[:, 2] = (angles[:, 2] + np.pi) % (2 * np.pi) - np.pi
-    angles[rng.integers(50, n - 50, 6)] = 0.0
-    return pd.DataFrame({"t": t, "x": 0.0 * t, "y": 0.0 * t, "z": -1.0 + 0.0 * t,
-                         "phi": angles[:, 0], "theta": angles[:, 1], "psi": angles[:, 2],
-                         "S_phi": sticks["S_phi"], "S_theta": sticks["S_theta"],
-                         "S_col": 30.0 + 0.0 * t, "S_psi": sticks["S_psi"]})
 
 
 def best_time(fn, repeats: int):
@@ -81,16 +42,15 @@ def best_time(fn, repeats: int):
 
 
 def segments(log: pd.DataFrame) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Stick and body rate of each axis' segment, prepared exactly as `sysid.identify`
-    prepares them (validation, dropout repair, zero-phase 25-Hz body rates)."""
-    clean = sysid.repair_dropouts(sysid.validate_log(log))
-    rates = sysid.body_rates(clean)
-    t = clean["t"].to_numpy() - clean["t"].iloc[0]
+    """Stick and body rate of each axis' segment, prepared as `sysid.identify` prepares them
+    (`sysid.body_rate_frame`: validation, dropout repair, zero-phase 25-Hz body rates)."""
+    frame = sysid.body_rate_frame(log)
+    t = frame["t"].to_numpy() - frame["t"].iloc[0]
     out = {}
     for axis, (start, stop) in SEGMENTS.items():
         keep = (t >= start) & (t < stop)
         stick, rate = sysid.AXIS_STICK[axis]
-        out[axis] = (clean[stick].to_numpy()[keep], rates[rate].to_numpy()[keep])
+        out[axis] = (frame[stick].to_numpy()[keep], frame[rate].to_numpy()[keep])
     return out
 
 
@@ -115,10 +75,7 @@ def continuous(theta_d, T: float) -> dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    src = ap.add_mutually_exclusive_group()
-    src.add_argument("--log", help="a tidy CSV/Parquet identification log (180 s, 100 Hz)")
-    src.add_argument("--stand-in", action="store_true",
-                     help="use a log made here from eq. 4.4-4.6 instead of the synthetic flight")
+    ap.add_argument("--log", help="a tidy CSV/Parquet identification log (180 s, 100 Hz)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--independent-repeats", type=int, default=1)
     ap.add_argument("--no-independent", action="store_true")
@@ -126,10 +83,7 @@ def main() -> None:
     p = Parameters()
     if args.log:
         log, source = sysid.load_log(args.log), args.log
-    elif args.stand_in:
-        log, source = stand_in_log(0, p), "stand-in log from eq. 4.4-4.6 (seed 0)"
     else:
-        from quadmodel.synthetic import identification_flight
         log, source = identification_flight(seed=0), "synthetic flight (seed 0)"
     duration = len(log) * float(np.median(np.diff(log["t"].to_numpy())))
     print(f"log: {source}, {len(log)} samples ({duration:.0f} s); {os.cpu_count()} CPUs, "
