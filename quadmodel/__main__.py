@@ -32,27 +32,61 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_identify(args: argparse.Namespace) -> int:
-    from quadmodel import sysid
+def _delay(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--delay takes a whole number of samples or "
+                                         f"'auto', got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"--delay must be >= 0 samples, got {value}")
+    return value
 
-    log = sysid.load_log(args.log)
-    axes = list(sysid.AXIS_STICK) if args.axis == "all" else [args.axis]
-    out = [sysid.summary(sysid.identify(log, a, args.start, args.stop, delay=args.delay), a)
-           for a in axes]
+
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from quadmodel import blackbox, sysid
+
+    if blackbox.is_blackbox(args.log):
+        frame, pairs = blackbox.read_blackbox(args.log).frame, blackbox.PAIRS
+        what = "rate command -> gyro rate"
+    else:
+        frame, pairs = sysid.body_rate_frame(sysid.load_log(args.log)), sysid.AXIS_STICK
+        what = "stick -> body rate"
+    axes = list(pairs) if args.axis == "all" else [args.axis]
+    fits = {a: sysid.fit_columns(frame, *pairs[a], start=args.start, stop=args.stop,
+                                 validate=tuple(args.validate) if args.validate else None,
+                                 order=args.order, delay=args.delay,
+                                 max_delay=args.max_delay, covariance=args.covariance)
+            for a in axes}
+    out = [sysid.summary(fit, a) for a, fit in fits.items()]
+    if args.plot:
+        fig = sysid.plot_fits(fits, title=f"{what}: model vs measured (cf. Fig. 8.4)")
+        fig.savefig(args.plot)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
     for s in out:
         p, e = s["params"], s["stderr"]
-        print(f"{s['axis']}: H(s) = {p['b0']:.4g} / (s^2 + {p['a1']:.4g} s + {p['a0']:.4g})")
+        den = f"s^2 + {p['a1']:.4g} s + {p['a0']:.4g}" if s["order"] == 2 else f"s + {p['a0']:.4g}"
+        print(f"{s['axis']} ({what}): H(s) = {p['b0']:.4g} / ({den}), delay {s['delay']} "
+              f"samples ({1e3 * s['delay_s']:.3g} ms), {s['samples']} samples at "
+              f"{1 / s['T']:.4g} Hz")
         for k in p:
             lo, hi = s["ci95"][k]
             print(f"    {k:3s} = {p[k]:10.4g}  +- {e[k]:.3g}   95 % [{lo:.4g}, {hi:.4g}]")
-        poles = ", ".join(f"{q['re']:.3g}{q['im']:+.3g}j" for q in s["poles"])
-        print(f"    poles {poles}; wn {s['natural_frequency']:.3g} rad/s, zeta "
-              f"{s['damping']:.3g}, DC gain {s['dc_gain']:.4g}; fit {s['fit_percent']:.1f} %;"
-              f" residuals white: {s['residuals_white']}, independent of input: "
-              f"{s['residuals_independent']}")
+        poles = ", ".join(f"{q['re']:.4g}{q['im']:+.4g}j" for q in s["poles"])
+        validation = ("" if s["validation_fit_percent"] is None
+                      else f", validation fit {s['validation_fit_percent']:.1f} %")
+        print(f"    poles {poles}; wn {s['natural_frequency']:.4g} rad/s, zeta "
+              f"{s['damping']:.3g}, DC gain {s['dc_gain']:.4g}")
+        print(f"    fit {s['fit_percent']:.1f} %{validation}; residuals white: "
+              f"{s['residuals_white']}, independent of input: {s['residuals_independent']}; "
+              f"intervals: {s['covariance']}"
+              + (f" (lag {s['lag']})" if s["covariance"] == "hac" else ""))
+    if args.plot:
+        print(f"wrote {args.plot}")
     return 0
 
 
@@ -81,13 +115,27 @@ def build_parser() -> argparse.ArgumentParser:
     _add_set(ex)
     ex.set_defaults(func=_cmd_export)
 
-    idf = sub.add_parser("identify", help="fit eq. 4.1 per axis from a tidy CSV/Parquet log")
-    idf.add_argument("log", help="flight log (columns t, x, y, z, phi, theta, psi, sticks)")
+    idf = sub.add_parser("identify", help="fit eq. 4.1 per axis from a tidy CSV/Parquet log "
+                         "(stick -> body rate) or a Betaflight .BBL/.BFL (rate command -> "
+                         "gyro rate)")
+    idf.add_argument("log", help="flight log: .csv/.parquet (columns t, x, y, z, phi, theta, "
+                     "psi, sticks) or a Betaflight blackbox .bbl/.bfl")
     idf.add_argument("--axis", choices=["roll", "pitch", "yaw", "all"], default="all")
     idf.add_argument("--start", type=float, help="segment start [s from the first sample]")
     idf.add_argument("--stop", type=float, help="segment end [s from the first sample]")
-    idf.add_argument("--delay", type=int, default=0, help="input delay [samples]")
+    idf.add_argument("--validate", type=float, nargs=2, metavar=("S", "E"),
+                     help="held-out validation segment [s from the first sample]")
+    idf.add_argument("--delay", type=_delay, default=0,
+                     help="input delay [samples] or 'auto' (search 0..--max-delay)")
+    idf.add_argument("--max-delay", type=int, default=10,
+                     help="largest delay [samples] --delay auto tries")
+    idf.add_argument("--order", type=int, choices=[1, 2], default=2,
+                     help="model order: 2 is eq. 4.1, 1 the first-order alternative")
+    idf.add_argument("--covariance", choices=["hac", "white"], default="hac",
+                     help="interval type: Newey-West (coloured residuals) or s^2 (J'J)^-1")
     idf.add_argument("--json", action="store_true", help="print a JSON list, one per axis")
+    idf.add_argument("--plot", metavar="FILE",
+                     help="save model vs measured rate per axis (as Fig. 8.4) to FILE")
     idf.set_defaults(func=_cmd_identify)
 
     rep = sub.add_parser("report", help="execute every notebook and build HTML + PDF")

@@ -179,14 +179,26 @@ def read_blackbox(path: str | Path, rate_hz: float = 500.0, session: int = 0) ->
     resolves the rate loop: its closed-loop poles sit near 20 Hz, 12 times below the new
     Nyquist frequency, and an input delay is resolved to 2 ms.
     """
-    frames, names, config = decode(path, session)
+    return to_frame(*decode(path, session), rate_hz=rate_hz, name=Path(path).name)
+
+
+def to_frame(frames: np.ndarray, names: list[str], config: dict, rate_hz: float = 500.0,
+             name: str = "log") -> BlackboxLog:
+    """The `BlackboxLog` of decoded main `frames` ``(N, fields)`` with field `names` and
+    header `config` (as `decode` returns them), resampled to `rate_hz`; see
+    `read_blackbox`. `frames` is not modified."""
+    frames = np.asarray(frames, dtype=float)
+    missing = [f for f in REQUIRED_FIELDS if f not in names]
+    if missing:
+        raise LogError(f"{name}: the log lacks field(s) {missing}; enable them in "
+                       "Betaflight's blackbox settings (sticks and gyro are needed)")
     index = {n: i for i, n in enumerate(names)}
     curves = rate_curves(config)
     time_us = frames[:, index["time"]]
     dt = np.diff(time_us)
     if np.any(dt <= 0):
         row = int(np.flatnonzero(dt <= 0)[0]) + 1
-        raise LogError(f"{Path(path).name}: frame {row}: time does not increase")
+        raise LogError(f"{name}: frame {row}: time does not increase")
     t = (time_us - time_us[0]) * 1e-6
     # The nominal logging rate: the firmware loop rate over the P-frame ratio.
     raw_rate = 1.0 / (float(np.median(dt)) * 1e-6)
