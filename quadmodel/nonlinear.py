@@ -5,6 +5,12 @@ state ``(15,)`` or a batch ``(..., 15)``. Inputs are ``[S_phi, S_theta, C, S_psi
 collective ``C`` is either the net body-z force ``F_z = F_rot + m g`` [N] (eq. 6.20-6.21, the
 linear model's input) or the stick ``S_col`` through the thrust polynomial (eq. 3.26) with
 the battery discharge of eq. 5.1.
+
+`rhs` is the model as documented and derived (tested against the SymPy equations of
+`quadmodel.symbolic`). `open_loop` and `rk4_zoh` integrate it: classical RK4 over
+zero-order-hold sample periods, compiled with numba into one loop per run whose expressions
+are those of `rhs` in the same order (so a run costs microseconds per sample period and its
+numbers do not depend on the rest of its batch); without numba the same RK4 runs on `rhs`.
 """
 
 from __future__ import annotations
