@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -184,3 +186,227 @@ def test_cli_identify_prints_json(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "quadmodel", "identify",
                           str(tmp_path / "none.csv")], capture_output=True, text=True)
     assert bad.returncode == 2 and "no log at" in bad.stderr
+
+
+# --- ZOH, intervals under coloured residuals, delay, bounds, frames, CLI options -----------
+
+@pytest.mark.parametrize("b0, den, Ts", [(14.56, (67.08, 870.6), 0.01), (3.0, (20.0,), 0.002),
+                                         (1.0, (67.08, 870.6, 0.0), 0.01),
+                                         (2.4e4, (190.5, 2.26e4), 0.002)])
+def test_zoh_equals_control_c2d(b0, den, Ts):
+    import control as ct
+
+    sysd = ct.c2d(ct.tf([b0], [1.0, *den]), Ts, method="zoh")
+    num, dend = sysid.zoh(b0, den, Ts)
+    ref = np.asarray(sysd.num[0][0], float)
+    np.testing.assert_allclose(num[len(num) - len(ref):], ref, rtol=1e-8)
+    np.testing.assert_allclose(dend, sysd.den[0][0], rtol=1e-10, atol=1e-14)
+
+
+def test_zoh_reproduces_the_step_response_at_a_repeated_pole():
+    p, b0, Ts = 72.6, 3.0, 0.002                   # critically damped: (s + p)^2
+    t = np.arange(300) * Ts
+    exact = b0 / p ** 2 * (1 - np.exp(-p * t) * (1 + p * t))
+    y = sysid.simulate_tf(b0, (2 * p, p * p), np.ones(300), Ts)
+    np.testing.assert_allclose(y, exact, rtol=1e-12, atol=1e-15)
+
+
+VICON_PRECISION = 1e-6      # rad^2: the ch. 1.3 precision (ch. 5.2's 0.002 drowns the rates)
+
+
+def pipeline_data(seed, n=3000, vicon_variance=VICON_PRECISION, disturbance=0.0):
+    """Eq. 4.4 roll driven by a band-limited stick; the measured rate is what Appendix A.1
+    computes: the angle (integral of the rate, plus Vicon noise) differentiated and filtered
+    by the zero-phase 25-Hz Butterworth. `disturbance` [rad/s] adds a slow (0.3 Hz
+    first-order) rate disturbance, e.g. gusts or unmodelled slow dynamics."""
+    rng = np.random.default_rng(seed)
+    u = stick(rng, n)
+    # The sampled angle: the ZOH response of H_phi(s) / s, exact at the samples.
+    phi = sysid.simulate_tf(TRUE["b0"], (TRUE["a1"], TRUE["a0"], 0.0), u, T)
+    if disturbance:
+        b, a = signal.butter(1, 0.3, fs=1 / T)
+        d = signal.lfilter(b, a, rng.normal(size=n))
+        d = disturbance * d / d.std()
+        phi = phi + np.concatenate([[0.0], np.cumsum(0.5 * (d[1:] + d[:-1])) * T])
+    phi = phi + np.sqrt(vicon_variance) * rng.normal(size=n)
+    b, a = signal.butter(2, 25.0, fs=1 / T)
+    return u, signal.filtfilt(b, a, np.gradient(phi, T))
+
+
+# Over 40 seeds an honest 95 % interval contains the truth X ~ Binomial(40, 0.95) times:
+# P(X <= 33) = 0.34 %, so "at least 34 of 40" fails an honest interval rarely, and a count
+# of 33 or fewer is evidence of under-coverage.
+SEEDS, HONEST_MIN = 40, 34
+
+
+def coverage(disturbance):
+    hits = {c: dict.fromkeys(TRUE, 0) for c in sysid.COVARIANCES}
+    se = {c: {k: [] for k in TRUE} for c in sysid.COVARIANCES}
+    estimates = {k: [] for k in TRUE}
+    for seed in range(SEEDS):
+        u, y = pipeline_data(500 + seed, disturbance=disturbance)
+        for c in sysid.COVARIANCES:
+            fit = sysid.fit_oe(u, y, T, covariance=c)
+            for k, v in TRUE.items():
+                lo, hi = fit.ci95[k]
+                hits[c][k] += lo <= v <= hi
+                se[c][k].append(fit.stderr[k])
+        for k in TRUE:
+            estimates[k].append(fit.params[k])
+    spread = {c: {k: np.mean(se[c][k]) / np.std(estimates[k]) for k in TRUE} for c in se}
+    return hits, spread
+
+
+def test_hac_intervals_are_honest_where_white_ones_under_cover():
+    """A slow disturbance in the rate colours the residuals at the input's frequencies:
+    ``s^2 (J'J)^-1`` then under-covers clearly, the Newey-West default does not."""
+    hits, spread = coverage(disturbance=0.05)
+    assert all(h >= HONEST_MIN for h in hits["hac"].values()), hits
+    assert all(h < HONEST_MIN for h in hits["white"].values()), hits
+    assert all(0.7 < s < 1.4 for s in spread["hac"].values()), spread
+    assert all(s < 0.7 for s in spread["white"].values()), spread
+
+
+def test_differentiated_vicon_noise_makes_white_intervals_too_wide():
+    """Differentiating the Vicon angle puts its noise at high frequency, away from the
+    input band: the white-noise covariance overstates the spread (about 2.5 times here).
+    The HAC one overstates it less (about 1.5 times: a Bartlett kernel cannot follow the
+    near-zero low-frequency spectrum of differentiated noise). Both cover."""
+    hits, spread = coverage(disturbance=0.0)
+    assert all(h >= HONEST_MIN for c in hits for h in hits[c].values()), hits
+    assert all(spread["white"][k] > 1.8 for k in TRUE), spread
+    assert all(0.9 < spread["hac"][k] < 2.0 for k in TRUE), spread
+    assert all(spread["hac"][k] < 0.8 * spread["white"][k] for k in TRUE), spread
+
+
+def test_bartlett_lag_follows_the_memory_of_the_scores():
+    rng = np.random.default_rng(0)
+    white = rng.normal(size=(3000, 3))
+    slow = signal.lfilter([1.0], [1.0, -0.95], white, axis=0)
+    assert sysid.bartlett_lag(white) <= 8
+    assert sysid.bartlett_lag(slow) > 40
+    J, r = rng.normal(size=(3000, 3)), rng.normal(size=3000)
+    cov, lag = sysid.hac_covariance(J, r, lag=0)
+    np.testing.assert_allclose(np.diag(cov), np.diag((r @ r / 2997) * np.linalg.inv(J.T @ J)),
+                               rtol=0.15)
+    assert lag == 0
+    with pytest.raises(sysid.LogError, match="HAC lag must be in"):
+        sysid.hac_covariance(J, r, lag=-1)
+
+
+def test_delay_search_finds_the_input_delay():
+    rng = np.random.default_rng(7)
+    u = stick(rng, 3000)
+    y = sysid.simulate_tf(TRUE["b0"], (TRUE["a1"], TRUE["a0"]), u, T, delay=3)
+    y = y + 0.02 * np.std(y) * rng.normal(size=len(y))
+    fit = sysid.fit_oe(u, y, T, delay="auto", max_delay=6)
+    assert fit.delay == 3
+    assert fit.params["a0"] == pytest.approx(TRUE["a0"], rel=0.03)
+    assert sysid.fit_oe(u, y, T, delay=0).fit_percent < fit.fit_percent - 1
+
+
+def test_bounded_fit_reports_eq_4_1_and_flags_active_bounds():
+    u, y = roll_data(4)
+    free = sysid.fit_oe(u, y, T)
+    inside = sysid.fit_oe(u, y, T, bounds={"wn": (5.0, 100.0), "zeta": (0.2, 3.0)})
+    assert set(inside.params) == {"b0", "a1", "a0"} and inside.at_bound == ()
+    for k in TRUE:
+        assert inside.params[k] == pytest.approx(free.params[k], rel=1e-3)
+        assert inside.stderr[k] == pytest.approx(free.stderr[k], rel=0.05)
+    # eq. 4.4 has zeta = 67.08 / (2 sqrt(870.6)) = 1.14: a bound at 0.9 must be hit.
+    capped = sysid.fit_oe(u, y, T, bounds={"zeta": (0.1, 0.9)})
+    assert capped.at_bound == ("zeta",) and capped.damping == pytest.approx(0.9)
+    first = sysid.fit_oe(u, y, T, order=1, bounds={"wn": (1.0, 10.0)})
+    assert first.at_bound == ("wn",) and first.params["a0"] == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"covariance": "robust"}, "covariance must be one of"),
+    ({"delay": "best"}, "delay must be a number of samples or 'auto'"),
+    ({"delay": -1}, "delay must be a whole number of samples"),
+    ({"delay": 1.5}, "delay must be a whole number of samples"),
+    ({"delay": "auto", "max_delay": 5000}, "max_delay must be in"),
+    ({"bounds": {"wn": (10, 5)}}, "must satisfy 0 < low < high"),
+    ({"bounds": {"omega": (1, 5)}}, "bounds may give 'wn'"),
+    ({"order": 3}, "order must be 1 or 2"),
+])
+def test_fit_options_are_checked(kwargs, message):
+    u, y = roll_data(5, n=1000)
+    with pytest.raises(sysid.LogError, match=message):
+        sysid.fit_oe(u, y, T, **kwargs)
+
+
+def test_fit_columns_fits_any_pair_with_a_held_out_segment():
+    u, y = roll_data(6, n=4000)
+    frame = pd.DataFrame({"t": 5.0 + np.arange(4000) * T, "cmd": u, "rate": y})
+    before = frame.copy()
+    fit = sysid.fit_columns(frame, "cmd", "rate", start=0.0, stop=25.0,
+                            validate=(25.0, 40.0))
+    pd.testing.assert_frame_equal(frame, before)
+    assert len(fit.u) == 2500 and fit.t[0] == 0.0 and fit.t[-1] == pytest.approx(24.99)
+    assert fit.validation is not None and len(fit.validation.y) == 1500
+    assert fit.validation_fit_percent == pytest.approx(fit.fit_percent, abs=3)
+    assert fit.params["a0"] == pytest.approx(TRUE["a0"], rel=0.1)
+    with pytest.raises(sysid.LogError, match=r"no column\(s\) \['gyro'\]"):
+        sysid.fit_columns(frame, "cmd", "gyro")
+    with pytest.raises(sysid.LogError, match="validation segment .* has 0 samples"):
+        sysid.fit_columns(frame, "cmd", "rate", validate=(50.0, 60.0))
+    with pytest.raises(sysid.LogError, match="start must be before stop"):
+        sysid.fit_columns(frame, "cmd", "rate", start=10.0, stop=5.0)
+    with pytest.raises(sysid.LogError, match="validate must be"):
+        sysid.fit_columns(frame, "cmd", "rate", validate=(1.0,))
+    uneven = frame.assign(t=frame["t"].where(frame.index != 100, frame["t"] + 0.004))
+    with pytest.raises(sysid.LogError, match="column 't', row 100: .* resample"):
+        sysid.fit_columns(uneven, "cmd", "rate")
+
+
+def test_identify_axes_returns_a_tidy_table_of_both_orders():
+    log = flight_log(n=3000)
+    table, fits = sysid.identify_axes(sysid.body_rate_frame(log), {"roll": ("S_phi", "w_phi")},
+                                      segments={"roll": (0.0, 20.0)},
+                                      validate={"roll": (20.0, 30.0)})
+    assert list(table["order"]) == [1, 2] and set(fits) == {("roll", 1), ("roll", 2)}
+    assert {"b0", "se_a0", "natural_frequency", "damping", "dc_gain", "fit_percent",
+            "validation_fit_percent", "delay_s", "residuals_white", "lag"} <= set(table.columns)
+    second, first = table.iloc[1], table.iloc[0]
+    # Eq. 4.4 is second order: the first-order structure fits clearly worse (ch. 4).
+    assert second["fit_percent"] > first["fit_percent"] + 3
+    assert second["validation_fit_percent"] > first["validation_fit_percent"] + 3
+    assert np.isnan(first["a1"]) and second["a0"] == pytest.approx(TRUE["a0"], rel=0.05)
+    with pytest.raises(sysid.LogError, match="not in pairs"):
+        sysid.identify_axes(log, {"roll": ("S_phi", "w_phi")}, segments={"yaw": (0, 1)})
+
+
+def test_identify_keeps_validation_and_covariance_choices():
+    log = flight_log(n=3000)
+    fit = sysid.identify(log, "roll", 0.0, 20.0, validate=(20.0, 30.0), covariance="white")
+    assert fit.covariance == "white" and fit.lag == 0 and fit.validation_fit_percent > 90
+    s = sysid.summary(fit, "roll")
+    assert s["validation_fit_percent"] == fit.validation_fit_percent and s["samples"] == 2000
+
+
+def test_cli_identify_options(tmp_path, capsys):
+    from quadmodel.__main__ import main
+
+    path = tmp_path / "flight.csv"
+    flight_log(n=3000).to_csv(path, index=False)
+    plot = tmp_path / "fig-8-4.png"
+    assert main(["identify", str(path), "--axis", "roll", "--start", "1", "--stop", "20",
+                 "--validate", "20", "30", "--order", "1", "--delay", "auto",
+                 "--max-delay", "3", "--plot", str(plot)]) == 0
+    text = capsys.readouterr().out
+    assert "roll (stick -> body rate): H(s) =" in text and "/ (s + " in text
+    assert "validation fit" in text and "intervals: hac (lag" in text and plot.exists()
+    assert main(["identify", str(path), "--axis", "roll", "--json", "--delay", "0",
+                 "--covariance", "white"]) == 0
+    (out,) = json.loads(capsys.readouterr().out)
+    assert out["axis"] == "roll" and out["order"] == 2 and out["covariance"] == "white"
+    assert out["samples"] == 3000 and out["validation_fit_percent"] is None
+    # The roll-only log holds no pitch stick: "all" stops there and says why.
+    assert main(["identify", str(path), "--axis", "all"]) == 2
+    assert "the input is constant" in capsys.readouterr().err
+    assert main(["identify", str(path), "--start", "25", "--stop", "26"]) == 2
+    assert "estimation segment [25.0, 26.0) s has 100 samples" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["identify", str(path), "--delay", "soon"])
+    assert "--delay takes a whole number of samples or 'auto'" in capsys.readouterr().err
