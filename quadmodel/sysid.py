@@ -1,6 +1,9 @@
 """Chapter 4 and Appendix A.1: flight-log validation, Vicon dropout repair, body rates from
 Euler angles, and the output-error fit of eq. 4.1-4.3.
 
+Any other uniformly sampled input/output pair (e.g. a Betaflight log's rate command -> gyro
+rate, `quadmodel.blackbox`) is fitted by `fit_columns` / `identify_axes`.
+
 A log is a tidy table sampled at the Vicon rate (100 Hz, ch. 1.3): time ``t`` [s],
 positions ``x, y, z`` [m], Euler angles ``phi, theta, psi`` [rad] and the sticks
 ``S_phi, S_theta, S_col, S_psi`` in the report's +-100 units (Table 1.1). Nothing passed in
@@ -491,10 +494,16 @@ def fit_oe(u, y, T: float = 1.0 / RATE_HZ, order: int = 2, delay: int | str = 0,
       ``(b0, wn, zeta)`` by a bounded trust-region method (for data whose excitation stays
       well below the poles); the result is still reported as eq. 4.1.
     - ``covariance="hac"`` (default): Newey-West sandwich (`hac_covariance`, lag `lag` or
-      Andrews' rule), honest when the residuals are coloured (differentiated, filtered
-      angles; slow disturbances). ``"white"``: ``s^2 (J'J)^-1`` with ``N - p`` degrees of
-      freedom, right only for white residuals. Both are carried to the natural parameters
-      by the delta method; intervals use Student's t.
+      Andrews' rule), for coloured residuals. ``"white"``: ``s^2 (J'J)^-1`` with ``N - p``
+      degrees of freedom, right only for white residuals. Both are carried to the natural
+      parameters by the delta method; intervals use Student's t.
+
+    Measured on eq. 4.4 with the Appendix A.1 pipeline (30 s at 100 Hz, angle noise of
+    the ch. 1.3 precision differentiated and filtered; tests/test_sysid.py): the
+    differentiated noise sits above the input band, so the white covariance *overstates*
+    the spread (~2.5x) and the HAC one less (~1.4x); with a slow (0.3 Hz) rate disturbance
+    the white 95 % intervals cover ~58 % and the HAC ones ~90 %. At the ch. 5.2 variance
+    (0.002 rad^2) the rate is drowned (fit ~1 %) and no asymptotic interval means much.
     """
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
