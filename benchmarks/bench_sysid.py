@@ -82,7 +82,10 @@ def main() -> None:
     args = ap.parse_args()
     p = Parameters()
     if args.log:
-        log, source = sysid.load_log(args.log), args.log
+        # sysid.load_log reads .csv and .parquet; the logs in data/synthetic are .csv.gz.
+        log = (sysid.validate_log(pd.read_csv(args.log, comment="#"))
+               if args.log.endswith(".csv.gz") else sysid.load_log(args.log))
+        source = args.log
     else:
         log, source = identification_flight(seed=0), "synthetic flight (seed 0)"
     duration = len(log) * float(np.median(np.diff(log["t"].to_numpy())))
