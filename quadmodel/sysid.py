@@ -110,7 +110,8 @@ def load_log(path: str | Path, **kwargs) -> pd.DataFrame:
     elif path.suffix.lower() in (".parquet", ".pq"):
         table = pd.read_parquet(path)
     else:
-        raise LogError(f"{path.name}: unknown log format {path.suffix!r}; use .csv or .parquet")
+        raise LogError(f"{path.name}: unknown log format {path.suffix!r}; use .csv or .parquet "
+                       "(Betaflight .bbl/.bfl: quadmodel.blackbox.read_blackbox)")
     return validate_log(table, **kwargs)
 
 

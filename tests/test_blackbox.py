@@ -98,6 +98,15 @@ def test_malformed_blackbox_files_name_the_problem(raw, tmp_path):
         blackbox.decode(renamed)
     with pytest.raises(sysid.LogError, match="holds 1 session.*session 3 does not exist"):
         blackbox.decode(renamed, session=3)
+    frames, names, config = raw[1]
+    with pytest.raises(sysid.LogError, match=r"rate_hz must be in \(0, 1980\] Hz"):
+        blackbox.to_frame(frames, names, config, rate_hz=5000.0)
+    backwards = frames.copy()
+    backwards[10, names.index("time")] = backwards[9, names.index("time")]
+    with pytest.raises(sysid.LogError, match="frame 10: time does not increase"):
+        blackbox.to_frame(backwards, names, config)
+    with pytest.raises(sysid.LogError, match="only the Betaflight 3.0-3.1 rate curve"):
+        blackbox.to_frame(frames, names, {**config, "firmwareVersion": "4.2.0"})
 
 
 @pytest.fixture(scope="module")

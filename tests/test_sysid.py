@@ -119,6 +119,10 @@ def test_level_hover_is_not_a_dropout():
     (lambda d: d.assign(psi=d["psi"] + 1.0), "outside \\+-pi"),
     (lambda d: d.assign(S_psi=d["S_psi"] * 3), "stick range"),
     (lambda d: d.iloc[:50], "at least 200"),
+    (lambda d: d.iloc[:0], "log has 0 samples"),
+    (lambda d: d.assign(psi=d["psi"].where(d.index != 4, np.inf)),
+     "column 'psi', row 4: inf is not finite"),
+    (lambda d: d.to_numpy(), "must be a pandas DataFrame, got ndarray"),
 ])
 def test_malformed_logs_are_rejected_with_the_fix(change, message):
     with pytest.raises(sysid.LogError, match=message):
