@@ -9,7 +9,7 @@ import control as ct
 import numpy as np
 import pytest
 
-from quadmodel import closedloop, controllers, lq
+from quadmodel import closedloop, lq
 from quadmodel.controllers import LQController, LQControllerError, PIDController, rotate_xy
 from quadmodel.simulate import Dropouts, SimulationError, simulate
 
