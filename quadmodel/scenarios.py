@@ -292,10 +292,12 @@ def run_batch(jobs: Sequence[tuple[str, Callable[[float], np.ndarray], int]], du
         ctrl = factories[name]()
         parts.append((wrap(ctrl) if wrap else ctrl,
                       [k for k, n in enumerate(names) if n == name]))
-    refs = [j[1] for j in jobs]
+    # Runs sharing one reference object (a Monte-Carlo batch) evaluate it once per sample.
+    unique = list({id(j[1]): j[1] for j in jobs}.values())
+    which = np.array([[id(f) for f in unique].index(id(j[1])) for j in jobs])
 
     def reference(t):
-        return np.stack([f(t) for f in refs])
+        return np.stack([f(t) for f in unique])[which]
 
     return simulate(MixedBatch(parts), reference, duration, params=params,
                     position=None if x0 is not None else position, x0=x0,
@@ -374,8 +376,8 @@ def run_campaign(tests: Sequence[int] = (1, 2, 3, 4, 5, 6, 7, 8),
     run's arithmetic does not depend on its batch; tested).
 
     `path`: the platform path of Test 8 (default ``platform.random_path(180, path_seed)``).
-    `substeps`: RK4 steps per 10-ms sample (4, i.e. 2.5 ms; `simulate`'s own tests show
-    1 ms converged to 1e-9 m). `hover_record_every`: keep every n-th sample of the 450-s
+    `substeps`: RK4 steps per 10-ms sample (4, i.e. 2.5 ms: over 40 s of Tests 3, 5 and 6
+    the positions differ from those with 10 substeps by 4e-10 m, the sticks by 1e-5). `hover_record_every`: keep every n-th sample of the 450-s
     hovers (the true position varies slowly at that scale). `yaw_dead_zone`: optional
     stick band on ``S_psi`` (`StickDeadZone`), both controllers. `vicon_variance`: the
     plant's measurement noise (module docstring); None keeps ``params.vicon_variance``. The
