@@ -270,6 +270,25 @@ def bartlett_lag(scores: np.ndarray) -> int:
     return int(min(np.ceil(1.1447 * (num / den * n) ** (1.0 / 3.0)), n // 4))
 
 
+#: Largest condition number of the column-scaled normal matrix ``J'J`` for which the
+#: parameters count as determined by the data; beyond it the standard errors are infinite.
+MAX_CONDITION = 1e12
+
+
+def _normal_inverse(J: np.ndarray) -> np.ndarray:
+    """``(J'J)^-1`` computed with the columns of `J` scaled to unit norm (the raw matrix
+    mixes b0 ~ 1e4 with log-denominators ~ 1). Where the scaled matrix is singular to
+    `MAX_CONDITION` the data do not determine every parameter: the result is ``inf``
+    rather than a pseudo-inverse, which would report zero variance along the lost
+    direction."""
+    d = np.linalg.norm(J, axis=0)
+    d = np.where(d > 0, d, 1.0)
+    N = (J / d).T @ (J / d)
+    if not np.all(np.isfinite(N)) or np.linalg.cond(N) > MAX_CONDITION:
+        return np.full(N.shape, np.inf)
+    return np.linalg.inv(N) / np.outer(d, d)
+
+
 def hac_covariance(J: np.ndarray, r: np.ndarray, lag: int | None = None
                    ) -> tuple[np.ndarray, int]:
     """Newey-West (HAC) sandwich covariance of least-squares parameters and the lag used:
@@ -291,7 +310,9 @@ def hac_covariance(J: np.ndarray, r: np.ndarray, lag: int | None = None
     for k in range(1, L + 1):
         G = g[k:].T @ g[:-k]
         S += (1.0 - k / (L + 1.0)) * (G + G.T)
-    B = np.linalg.pinv(J.T @ J)
+    B = _normal_inverse(J)
+    if not np.all(np.isfinite(B)):
+        return B, L
     return B @ S @ B * n / max(n - p, 1), L
 
 
@@ -463,12 +484,15 @@ def _fit_one(u, y, T, order, delay, covariance, lag, bounds) -> Fit:
     J = sol.jac
     dof = max(len(r) - len(theta), 1)
     if covariance == "white":
-        cov_theta, used = float(r @ r) / dof * np.linalg.pinv(J.T @ J), 0
+        cov_theta, used = float(r @ r) / dof * _normal_inverse(J), 0
     else:
         cov_theta, used = hac_covariance(J, r, lag)
     D = grad(theta)
-    cov = D @ cov_theta @ D.T
-    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    if np.all(np.isfinite(cov_theta)):
+        cov = D @ cov_theta @ D.T
+        se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    else:
+        se = np.full(len(theta), np.inf)            # not determined by these data
     values = natural(theta)
     tq = stats.t.ppf(0.975, dof)
     params = dict(zip(names, map(float, values)))

@@ -298,6 +298,11 @@ def test_bartlett_lag_follows_the_memory_of_the_scores():
     assert lag == 0
     with pytest.raises(sysid.LogError, match="HAC lag must be in"):
         sysid.hac_covariance(J, r, lag=-1)
+    # Collinear sensitivities: the data do not determine the parameters, so the variance
+    # is infinite, not the zero a pseudo-inverse would give along the lost direction.
+    collinear = np.column_stack([J[:, 0], 1e4 * J[:, 0], J[:, 2]])
+    cov, _ = sysid.hac_covariance(collinear, r)
+    assert np.all(np.isinf(cov))
 
 
 def test_delay_search_finds_the_input_delay():
