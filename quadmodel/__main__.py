@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 from quadmodel.parameters import ParameterError, parse_assignments, with_overrides
@@ -45,6 +46,18 @@ def _delay(text: str) -> int | str:
     return value
 
 
+def _json_safe(value):
+    """`value` with NaN and infinite floats as None (JSON has neither): order-1 fits have no
+    natural frequency, undetermined parameters an infinite standard error."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def _cmd_identify(args: argparse.Namespace) -> int:
     from quadmodel import blackbox, sysid
 
@@ -65,7 +78,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         fig = sysid.plot_fits(fits, title=f"{what}: model vs measured (cf. Fig. 8.4)")
         fig.savefig(args.plot)
     if args.json:
-        print(json.dumps(out, indent=2))
+        print(json.dumps(_json_safe(out), indent=2, allow_nan=False))
         return 0
     for s in out:
         p, e = s["params"], s["stderr"]

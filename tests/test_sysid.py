@@ -413,6 +413,9 @@ def test_cli_identify_options(tmp_path, capsys):
     (out,) = json.loads(capsys.readouterr().out)
     assert out["axis"] == "roll" and out["order"] == 2 and out["covariance"] == "white"
     assert out["samples"] == 3000 and out["validation_fit_percent"] is None
+    assert main(["identify", str(path), "--axis", "roll", "--json", "--order", "1"]) == 0
+    (out,) = json.loads(capsys.readouterr().out)           # strict JSON: no NaN
+    assert out["natural_frequency"] is None and set(out["params"]) == {"b0", "a0"}
     # The roll-only log holds no pitch stick: "all" stops there and says why.
     assert main(["identify", str(path), "--axis", "all"]) == 2
     assert "the input is constant" in capsys.readouterr().err
