@@ -68,10 +68,12 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         frame, pairs = sysid.body_rate_frame(sysid.load_log(args.log)), sysid.AXIS_STICK
         what = "stick -> body rate"
     axes = list(pairs) if args.axis == "all" else [args.axis]
+    bounds = {k: tuple(v) for k, v in (("wn", args.wn), ("zeta", args.zeta)) if v} or None
     fits = {a: sysid.fit_columns(frame, *pairs[a], start=args.start, stop=args.stop,
                                  validate=tuple(args.validate) if args.validate else None,
                                  order=args.order, delay=args.delay,
-                                 max_delay=args.max_delay, covariance=args.covariance)
+                                 max_delay=args.max_delay, covariance=args.covariance,
+                                 bounds=bounds)
             for a in axes}
     out = [sysid.summary(fit, a) for a, fit in fits.items()]
     if args.plot:
@@ -98,6 +100,9 @@ def _cmd_identify(args: argparse.Namespace) -> int:
               f"{s['residuals_white']}, independent of input: {s['residuals_independent']}; "
               f"intervals: {s['covariance']}"
               + (f" (lag {s['lag']})" if s["covariance"] == "hac" else ""))
+        if s["at_bound"]:
+            print(f"    on a bound: {', '.join(s['at_bound'])} (its interval means little; "
+                  "the data do not pin it down inside the bounds)")
     if args.plot:
         print(f"wrote {args.plot}")
     return 0
@@ -146,6 +151,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="model order: 2 is eq. 4.1, 1 the first-order alternative")
     idf.add_argument("--covariance", choices=["hac", "white"], default="hac",
                      help="interval type: Newey-West (coloured residuals) or s^2 (J'J)^-1")
+    idf.add_argument("--wn", type=float, nargs=2, metavar=("LO", "HI"),
+                     help="bound the natural frequency [rad/s] (order 1: the pole)")
+    idf.add_argument("--zeta", type=float, nargs=2, metavar=("LO", "HI"),
+                     help="bound the damping ratio (order 2)")
     idf.add_argument("--json", action="store_true", help="print a JSON list, one per axis")
     idf.add_argument("--plot", metavar="FILE",
                      help="save model vs measured rate per axis (as Fig. 8.4) to FILE")

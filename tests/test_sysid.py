@@ -416,6 +416,9 @@ def test_cli_identify_options(tmp_path, capsys):
     assert main(["identify", str(path), "--axis", "roll", "--json", "--order", "1"]) == 0
     (out,) = json.loads(capsys.readouterr().out)           # strict JSON: no NaN
     assert out["natural_frequency"] is None and set(out["params"]) == {"b0", "a0"}
+    assert main(["identify", str(path), "--axis", "roll", "--zeta", "0.1", "0.9",
+                 "--wn", "5", "100"]) == 0
+    assert "on a bound: zeta" in capsys.readouterr().out       # eq. 4.4 has zeta = 1.14
     # The roll-only log holds no pitch stick: "all" stops there and says why.
     assert main(["identify", str(path), "--axis", "all"]) == 2
     assert "the input is constant" in capsys.readouterr().err
