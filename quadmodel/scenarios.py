@@ -299,7 +299,9 @@ def run_batch(jobs: Sequence[tuple[str, Callable[[float], np.ndarray], int]], du
     def reference(t):
         return np.stack([f(t) for f in unique])[which]
 
-    return simulate(MixedBatch(parts), reference, duration, params=params,
+    # One controller for the whole batch needs no dispatch (its per-sample cost is saved).
+    ctrl = parts[0][0] if len(parts) == 1 else MixedBatch(parts)
+    return simulate(ctrl, reference, duration, params=params,
                     position=None if x0 is not None else position, x0=x0,
                     runs=[j[2] for j in jobs], seed=seed, substeps=substeps, noise=noise,
                     battery=battery, record_every=record_every)
