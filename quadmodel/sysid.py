@@ -101,17 +101,18 @@ def validate_log(log: pd.DataFrame, rate: float = RATE_HZ, rate_tolerance: float
 
 
 def load_log(path: str | Path, **kwargs) -> pd.DataFrame:
-    """Read a CSV or Parquet log and validate it (`validate_log`)."""
+    """Read a CSV (optionally gzipped, ``.csv.gz``) or Parquet log and validate it
+    (`validate_log`)."""
     path = Path(path)
     if not path.exists():
         raise LogError(f"no log at {path}")
-    if path.suffix.lower() == ".csv":
+    if path.name.lower().endswith((".csv", ".csv.gz")):
         table = pd.read_csv(path, comment="#")
     elif path.suffix.lower() in (".parquet", ".pq"):
         table = pd.read_parquet(path)
     else:
-        raise LogError(f"{path.name}: unknown log format {path.suffix!r}; use .csv or .parquet "
-                       "(Betaflight .bbl/.bfl: quadmodel.blackbox.read_blackbox)")
+        raise LogError(f"{path.name}: unknown log format {path.suffix!r}; use .csv, .csv.gz or "
+                       ".parquet (Betaflight .bbl/.bfl: quadmodel.blackbox.read_blackbox)")
     return validate_log(table, **kwargs)
 
 

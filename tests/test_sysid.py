@@ -137,6 +137,9 @@ def test_validation_does_not_modify_the_input_and_loads_csv(tmp_path):
     path = tmp_path / "flight.csv"
     log.to_csv(path, index=False)
     pd.testing.assert_frame_equal(sysid.load_log(path), sysid.validate_log(log))
+    log.to_csv(tmp_path / "flight.csv.gz", index=False)
+    pd.testing.assert_frame_equal(sysid.load_log(tmp_path / "flight.csv.gz"),
+                                  sysid.validate_log(log))
     (tmp_path / "flight.txt").write_text("t,x\n")
     with pytest.raises(sysid.LogError, match="unknown log format"):
         sysid.load_log(tmp_path / "flight.txt")
