@@ -189,9 +189,19 @@ class FlightTest:
     source: str = "Appendix A.4.1"
 
 
+@dataclass(frozen=True)
+class ConstantReference:
+    """A constant reference ``[x, y, z, psi]`` as a callable; `run_batch` hands batches of
+    them to `simulate` as one array (no call per sample)."""
+
+    value: tuple[float, float, float, float]
+
+    def __call__(self, t: float) -> np.ndarray:
+        return np.array(self.value, dtype=float)
+
+
 def _const(r):
-    r = np.array(r, dtype=float)
-    return lambda t: r.copy()
+    return ConstantReference(tuple(float(v) for v in r))
 
 
 def _step_test(axis: int, value: float):
@@ -301,6 +311,8 @@ def run_batch(jobs: Sequence[tuple[str, Callable[[float], np.ndarray], int]], du
 
     # One controller for the whole batch needs no dispatch (its per-sample cost is saved).
     ctrl = parts[0][0] if len(parts) == 1 else MixedBatch(parts)
+    if all(isinstance(j[1], ConstantReference) for j in jobs):
+        reference = np.array([j[1].value for j in jobs])
     return simulate(ctrl, reference, duration, params=params,
                     position=None if x0 is not None else position, x0=x0,
                     runs=[j[2] for j in jobs], seed=seed, substeps=substeps, noise=noise,

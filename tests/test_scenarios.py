@@ -234,3 +234,14 @@ def test_campaign_with_an_executor_gives_the_same_runs(p, design, monkeypatch):
     for key, run in together.runs.items():
         assert np.array_equal(run.x, apart.runs[key].x)
         assert np.array_equal(run.u, apart.runs[key].u)
+
+
+def test_constant_references_are_passed_as_arrays(p, design):
+    """Hover references go to simulate as one array: same numbers as the callable route."""
+    factories = scenarios.make_controllers(p, design)
+    ref = scenarios.flight_tests()[2].reference
+    assert isinstance(ref, scenarios.ConstantReference)
+    fast = scenarios.run_batch([("LQ", ref, 21)], 0.3, factories, params=p, substeps=1)
+    slow = scenarios.run_batch([("LQ", lambda t: ref(t), 21)], 0.3, factories, params=p,
+                               substeps=1)
+    assert np.array_equal(fast.x, slow.x) and np.array_equal(fast.r, slow.r)
