@@ -5,6 +5,7 @@
 #   make report    execute every notebook, build/html/ + build/quadmodel-report.pdf
 #   make test      the test suite (needs no TeX)
 #   make data      regenerate the synthetic flight logs in data/synthetic/ (seeded)
+#   make bench     run benchmarks/bench_*.py, one summary line each (logs in build/bench/)
 #   make lab       JupyterLab on notebooks/ with the project's kernel
 
 PYTHON ?= python3
@@ -16,6 +17,11 @@ REPORT_ARGS ?=
 PYTEST_ARGS ?=
 # JupyterLab refuses to run as root without --allow-root (containers, CI machines)
 LAB_ARGS ?= $(if $(filter 0,$(shell id -u)),--allow-root)
+
+# Our matrices are small (15-21 states): a multi-threaded BLAS only adds contention, and
+# one thread keeps reductions in one order (same numbers on every run).
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
 
 # Debian packages of the report (LaTeX route; see quadmodel/report.py):
 #   xelatex + fonts, pandoc (markdown -> LaTeX), DejaVu (Greek, italics, DejaVu Math),
