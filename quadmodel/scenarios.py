@@ -306,13 +306,15 @@ def run_batch(jobs: Sequence[tuple[str, Callable[[float], np.ndarray], int]], du
     unique = list({id(j[1]): j[1] for j in jobs}.values())
     which = np.array([[id(f) for f in unique].index(id(j[1])) for j in jobs])
 
-    def reference(t):
+    def batch_reference(t):
         return np.stack([f(t) for f in unique])[which]
 
     # One controller for the whole batch needs no dispatch (its per-sample cost is saved).
     ctrl = parts[0][0] if len(parts) == 1 else MixedBatch(parts)
     if all(isinstance(j[1], ConstantReference) for j in jobs):
         reference = np.array([j[1].value for j in jobs])
+    else:
+        reference = batch_reference
     return simulate(ctrl, reference, duration, params=params,
                     position=None if x0 is not None else position, x0=x0,
                     runs=[j[2] for j in jobs], seed=seed, substeps=substeps, noise=noise,
@@ -391,8 +393,9 @@ def run_campaign(tests: Sequence[int] = (1, 2, 3, 4, 5, 6, 7, 8),
 
     `path`: the platform path of Test 8 (default ``platform.random_path(180, path_seed)``).
     `substeps`: RK4 steps per 10-ms sample (4, i.e. 2.5 ms: over 40 s of Tests 3, 5 and 6
-    the positions differ from those with 10 substeps by 4e-10 m, the sticks by 1e-5). `hover_record_every`: keep every n-th sample of the 450-s
-    hovers (the true position varies slowly at that scale). `yaw_dead_zone`: optional
+    the positions differ from those with 10 substeps by 4e-10 m, the sticks by 1e-5).
+    `hover_record_every`: keep every n-th sample of the 450-s hovers (the true position
+    varies slowly at that scale). `yaw_dead_zone`: optional
     stick band on ``S_psi`` (`StickDeadZone`), both controllers. `vicon_variance`: the
     plant's measurement noise (module docstring); None keeps ``params.vicon_variance``. The
     controllers are designed for `params` either way (the design does not use the noise).

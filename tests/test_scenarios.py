@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from quadmodel import scenarios
-from quadmodel.controllers import LQController, PIDController
+from quadmodel.controllers import PIDController
 from quadmodel.scenarios import (Campaign, MixedBatch, ScenarioError, StickDeadZone,
                                  FlightRun)
 from quadmodel.simulate import simulate
