@@ -139,6 +139,15 @@ class Parameters:
         return self.m * self.g
 
 
+#: Vicon precision with the motors on, ch. 1.3: "approximately +-1 mm", read as a 3-sigma
+#: band [m^2, used for the angles too, rad^2]. The ch. 5.2 variance (0.002, the default
+#: `Parameters.vicon_variance`, sigma 4.5 cm and 2.6 deg) drives the simulated loops into
+#: stick saturation and drowns the differentiated angles of ch. 4 (notebooks 04, 14), which
+#: no figure or flight of the report shows; closed-loop campaigns and the precise synthetic
+#: logs use this value instead.
+VICON_PRECISION_VARIANCE = (1e-3 / 3) ** 2
+
+
 def names() -> list[str]:
     """Names of all parameters, in declaration order."""
     return [f.name for f in dataclasses.fields(Parameters)]

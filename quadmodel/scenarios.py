@@ -46,7 +46,7 @@ import pandas as pd
 
 from quadmodel import lq, metrics
 from quadmodel.controllers import LQController, PIDController, PIDGains
-from quadmodel.parameters import Parameters
+from quadmodel.parameters import VICON_PRECISION_VARIANCE, Parameters
 from quadmodel.simulate import simulate
 
 CONTROLLERS = ("PID", "LQ")
@@ -57,11 +57,11 @@ SINE_OMEGA = math.pi / 4
 #: Window of the phase-lag fit [s]: the first 20 s (the jump of the y reference from 0 to
 #: 0.5 m at t = 0 and the integrators' transient) are left out; 40 s = 5 whole periods.
 SINE_WINDOW = (20.0, 60.0)
-#: Vicon noise variance of the campaign [m^2, rad^2]: the "approximately +-1 mm" motors-on
-#: precision of ch. 1.3 read as a 3-sigma band (notebook 05). The variance 0.002 of ch. 5.2
-#: (sigma 4.5 cm, 2.6 deg) drives the LQ sticks into saturation and the vehicle off its hover
-#: point by ~1 m within 20 s (measured; notebook 14), which no flight of ch. 14 shows.
-FLIGHT_VICON_VARIANCE = (1e-3 / 3) ** 2
+#: Vicon noise variance of the campaign [m^2, rad^2]: `parameters.VICON_PRECISION_VARIANCE`
+#: (ch. 1.3). The variance 0.002 of ch. 5.2 (sigma 4.5 cm, 2.6 deg) drives the LQ sticks into
+#: saturation and the vehicle off its hover point by ~1 m within 20 s (measured; notebook
+#: 14), which no flight of ch. 14 shows.
+FLIGHT_VICON_VARIANCE = VICON_PRECISION_VARIANCE
 FLIGHT_TABLES = Path(__file__).resolve().parent.parent / "data" / "flight_tables.csv"
 
 
@@ -651,6 +651,34 @@ def table_11_1(simulations: dict | None = None, final: str = "reference", **kwar
             rows.append(dict(case=case, axis=AXES[w.axis], t_step=w.t_step,
                              rise_time=m.rise_time, overshoot=m.overshoot,
                              settling_time=m.settling_time, settled=m.settled))
+    return pd.DataFrame(rows)
+
+
+def isolated_steps(params: Parameters | None = None, design: lq.Design | None = None, *,
+                   duration: float = 20.0, substeps: int = 4) -> pd.DataFrame:
+    """Table 11.1 and the ch. 11.7.2 yaw step on steps flown one at a time: from hover at
+    (0, 0, -1) m, yaw 0, the LQ loop gets a 1-m step in x, in y, in z (upwards, to -2 m) or
+    a 1-rad yaw step at t = 0, each in its own run of `duration` s (one batch, no noise, no
+    battery). Metrics are measured to the reference (ch. 11.7.1: "within 2 % of the
+    reference"); a long window lets the integrators' slow tail settle, which the figure
+    runs' next step would cut off (`table_11_1`). One row per axis."""
+    p = params or Parameters()
+    factories = make_controllers(p, design)
+    steps = {"x": (0, 1.0), "y": (1, 1.0), "z": (2, HOVER[2] - 1.0), "psi": (3, 1.0)}
+    refs = []
+    for axis, (i, value) in steps.items():
+        r = np.array([*HOVER, 0.0])
+        r[i] = value
+        refs.append(_const(r))
+    jobs = [("LQ", ref, k) for k, ref in enumerate(refs)]
+    res = run_batch(jobs, duration, factories, params=p, position=HOVER, substeps=substeps,
+                    noise=False, battery=False)
+    rows = []
+    for k, (axis, (i, value)) in enumerate(steps.items()):
+        y = res.x[k, :, i if i < 3 else 5]
+        m = metrics.step_metrics(res.t, y, t_step=0.0, y0=y[0], yfinal=value)
+        rows.append(dict(axis=axis, rise_time=m.rise_time, overshoot=m.overshoot,
+                         settling_time=m.settling_time, settled=m.settled))
     return pd.DataFrame(rows)
 
 

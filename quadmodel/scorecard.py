@@ -367,6 +367,65 @@ def _inflow_synthetic(column: str) -> Callable[[Parameters], Computed]:
     return compute
 
 
+# --- ch. 11.7 and ch. 12: simulations of the nonlinear plant ------------------------------
+# Simulation against simulation: the report's numbers come from its own nonlinear model with
+# the same design. Our metrics are read on 10-ms samples, so a time is known to +-0.01 s.
+
+_SAMPLE_RESOLUTION = 0.01
+
+
+@lru_cache(maxsize=4)
+def _isolated_steps(p: Parameters):
+    from quadmodel import scenarios
+
+    return scenarios.isolated_steps(p).set_index("axis")
+
+
+def _step_entry(column: str, axes=("x", "y", "z")) -> Callable[[Parameters], Computed]:
+    def compute(p: Parameters) -> Computed:
+        table = _isolated_steps(p)
+        extra = 0.0 if column == "overshoot" else _SAMPLE_RESOLUTION
+        return Computed([float(table.loc[a, column]) for a in axes], extra)
+    return compute
+
+
+def _printed_integrator_steps(column: str) -> Callable[[Parameters], Computed]:
+    """The same steps on the linear discrete closed loop (state feedback, eq. 13.1-13.12)
+    with the integral update as printed in eq. 13.3, ``x_i(k+1) = r - y``."""
+    def compute(p: Parameters) -> Computed:
+        import control as ct
+
+        key = {"rise_time": "RiseTime", "overshoot": "Overshoot",
+               "settling_time": "SettlingTime"}[column]
+        values = []
+        for axis in ("x", "y", "z"):
+            t = np.arange(0.0, 20.0, p.T)
+            response = ct.step_response(closedloop.tracking(p, None, "printed", axis), t)
+            info = ct.step_info(response.outputs, t, SettlingTimeThreshold=0.02, yfinal=1.0)
+            values.append(float(info[key]))
+        return Computed(values, 0.0 if column == "overshoot" else _SAMPLE_RESOLUTION)
+    return compute
+
+
+def _yaw_step(p: Parameters) -> Computed:
+    table = _isolated_steps(p)
+    return Computed([float(table.loc["psi", "rise_time"]),
+                     float(table.loc["psi", "settling_time"])], _SAMPLE_RESOLUTION)
+
+
+def _pitch_actuation(p: Parameters) -> Computed:
+    from quadmodel import scenarios
+
+    return Computed(list(scenarios.pitch_actuation(scenarios.ch11_simulations(p))))
+
+
+def _best_lambda(p: Parameters) -> Computed:
+    from quadmodel import platform
+
+    best = platform.best_lambda(platform.lambda_sweep(params=p)).set_index("controller")
+    return Computed([float(best.loc[c, "lam_parabola"]) for c in ("PID", "LQ")])
+
+
 def _phase_lag(p: Parameters) -> Computed:
     return Computed([closedloop.phase_lag(closedloop.tracking(p, None, "intended", a))
                      for a in ("x", "y", "z")])
@@ -417,6 +476,14 @@ COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
     "table-A.3-battery": _battery_curve,
     "A.3-If-synthetic-fit": _inflow_synthetic("ratio_fit"),
     "A.3-If-synthetic-terminal": _inflow_synthetic("ratio_terminal"),
+    "table-11.1-rise": _step_entry("rise_time"),
+    "table-11.1-overshoot": _step_entry("overshoot"),
+    "table-11.1-settling": _step_entry("settling_time"),
+    "table-11.1-overshoot-printed-integrator": _printed_integrator_steps("overshoot"),
+    "table-11.1-settling-printed-integrator": _printed_integrator_steps("settling_time"),
+    "ch-11.7-pitch-actuation": _pitch_actuation,
+    "ch-11.7-yaw-step": _yaw_step,
+    "ch-12.1-lambda": _best_lambda,
 }
 
 

@@ -25,17 +25,12 @@ import pandas as pd
 from scipy import signal
 
 from quadmodel import forces, nonlinear
-from quadmodel.parameters import Parameters
+from quadmodel.parameters import VICON_PRECISION_VARIANCE, Parameters
 
 LOG_COLUMNS = ("t", "x", "y", "z", "phi", "theta", "psi", "S_phi", "S_theta", "S_col", "S_psi")
 #: Appendix A.1, step 5: pitch first, then roll, then yaw.
 PARTS = ("pitch", "roll", "yaw")
 _STICK_OF = {"roll": 0, "pitch": 1, "yaw": 3}
-#: Vicon precision with the motors on, ch. 1.3: "approximately +-1 mm", read as one standard
-#: deviation [m^2]. The closed-loop synthetic logs use it: with the ch. 5.2 variance (0.002)
-#: the ch. 10 PID loop saturates the collective on noise alone (stick std ~60), which no
-#: figure of the report shows.
-VICON_PRECISION_VARIANCE = 1e-6
 
 
 class SyntheticError(ValueError):
@@ -213,7 +208,7 @@ def battery_hover_log(seed: int = 0, params: Parameters | None = None, *,
                       duration: float = 450.0, substeps: int = 2) -> pd.DataFrame:
     """Appendix A.5: the ch. 10 PID controller holds (0, 0, -1) m for `duration` s (450 s,
     a full battery, ch. 14) while the battery drains (eq. 5.1). Vicon noise: by default the
-    ch. 1.3 precision (`VICON_PRECISION_VARIANCE`), see there why not ch. 5.2.
+    ch. 1.3 precision (`parameters.VICON_PRECISION_VARIANCE`; see there why not ch. 5.2).
     The logged collective is what the controller commanded: it drifts by
     `quadmodel.forces.battery_offset` on top of the hover stick (Fig. 5.1 / A.23)."""
     from quadmodel import controllers, simulate
@@ -314,7 +309,9 @@ def write_data(directory, seed: int = 0) -> list[str]:
 
     def save(frame: pd.DataFrame, name: str) -> None:
         path = out / name
-        frame.to_csv(path, index=False, float_format="%.6g")
+        # mtime 0: the same seed writes the same bytes
+        compression = {"method": "gzip", "mtime": 0} if name.endswith(".gz") else None
+        frame.to_csv(path, index=False, float_format="%.6g", compression=compression)
         written.append(str(path))
 
     save(identification_flight(seed), "identification_flight.csv.gz")

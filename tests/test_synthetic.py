@@ -2,9 +2,12 @@
 the output-error model."""
 
 import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
 
-from quadmodel import forces, nonlinear, sysid
-from quadmodel.parameters import Parameters
+from quadmodel import experiments, forces, nonlinear, synthetic, sysid
+from quadmodel.parameters import VICON_PRECISION_VARIANCE, Parameters
 
 
 def test_output_error_model_samples_like_the_plant():
@@ -23,12 +26,7 @@ def test_output_error_model_samples_like_the_plant():
 
 # --- synthetic flights -----------------------------------------------------------------
 
-import pandas as pd  # noqa: E402
-import pytest  # noqa: E402
-
-from quadmodel import experiments, synthetic  # noqa: E402
-
-QUIET = Parameters().replace(vicon_variance=synthetic.VICON_PRECISION_VARIANCE)
+QUIET = Parameters().replace(vicon_variance=VICON_PRECISION_VARIANCE)
 
 
 @pytest.fixture(scope="module")
@@ -128,8 +126,6 @@ def test_identification_intervals_are_honest_over_seeds():
     """Coverage of the 95 % intervals on 20 synthetic flights with the ch. 5.2 noise (20 s
     per axis) lies between the 0.1 % and 99.9 % binomial quantiles for 180 intervals at
     p = 0.95: neither too narrow nor too wide."""
-    from scipy import stats
-
     logs = synthetic.identification_flight(11, duration=60.0, runs=20)
     truth = synthetic.truth().set_index("axis")
     windows = {"pitch": (0, 20), "roll": (20, 40), "yaw": (40, 60)}

@@ -6,6 +6,7 @@ import pytest
 from scipy import signal
 
 from quadmodel import sysid
+from quadmodel.parameters import VICON_PRECISION_VARIANCE
 
 T = 0.01
 TRUE = {"b0": 14.56, "a1": 67.08, "a0": 870.6}   # eq. 4.4
@@ -218,7 +219,7 @@ def test_zoh_reproduces_the_step_response_at_a_repeated_pole():
     np.testing.assert_allclose(y, exact, rtol=1e-12, atol=1e-15)
 
 
-VICON_PRECISION = 1e-6      # rad^2: the ch. 1.3 precision (ch. 5.2's 0.002 drowns the rates)
+VICON_PRECISION = VICON_PRECISION_VARIANCE  # ch. 1.3 (ch. 5.2's 0.002 drowns the rates)
 
 
 def pipeline_data(seed, n=3000, vicon_variance=VICON_PRECISION, disturbance=0.0):
