@@ -17,9 +17,23 @@ def _parameters(args: argparse.Namespace):
 def _cmd_scorecard(args: argparse.Namespace) -> int:
     from quadmodel import scorecard
 
+    if args.flight:
+        table = scorecard.flight_comparison(_parameters(args))
+        if args.json:
+            print(table.to_json(orient="records", indent=2))
+        else:
+            with pd_options():
+                print(table.drop(columns=["source"]).to_string(index=False))
+        return 0
     rows = scorecard.scorecard(_parameters(args))
     print(scorecard.to_json(rows) if args.json else scorecard.to_text(rows))
     return 0
+
+
+def pd_options():
+    import pandas as pd
+
+    return pd.option_context("display.precision", 3, "display.width", 160)
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
@@ -125,6 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     sc = sub.add_parser("scorecard", help="published vs computed for every printed number")
     sc.add_argument("--json", action="store_true", help="print a JSON list of entries")
+    sc.add_argument("--flight", action="store_true",
+                    help="instead: Tables 14.1-14.4 and the ch. 14.3 lags, simulated campaign "
+                         "next to the flight values (reported, not judged; ~1 min)")
     _add_set(sc)
     sc.set_defaults(func=_cmd_scorecard)
 

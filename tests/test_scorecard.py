@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from quadmodel import scorecard
+from quadmodel import scenarios, scorecard
 from quadmodel.parameters import Parameters
 
 
@@ -136,3 +136,14 @@ def test_printed_ks_puts_the_yaw_entries_where_they_belong():
                                      "wd_psi"))}
     assert fixed[3, i["w_psi"]] == 13.07 and printed[3, i["w_theta"]] == 13.07
     assert np.count_nonzero(fixed) == np.count_nonzero(printed) == 15
+
+
+def test_flight_comparison_puts_each_printed_flight_value_next_to_the_simulation():
+    table = scorecard.flight_comparison(tests=(3,))
+    flight = scenarios.flight_values()
+    expected = flight[flight["table"].isin(["14.2", "14.3"]) & (flight["axis"] == "x")]
+    assert len(table) == len(expected) and set(table["controller"]) == {"PID", "LQ"}
+    assert np.allclose(table["difference"], table["simulated"] - table["flight"])
+    rise = table[table["metric"] == "rise_time"]
+    # both controllers rise within a few seconds after the 1-m step of Test 3
+    assert rise["simulated"].between(0.3, 5.0).all()
