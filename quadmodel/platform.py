@@ -472,7 +472,7 @@ def fly_sweep(lams: Sequence[float] = LAMBDAS, seeds: Sequence[int] = (0, 1, 2),
     """The hand tuning of ch. 12.1 as a sweep, keeping the simulation (see `lambda_sweep`)."""
     from quadmodel import lq
     from quadmodel.parameters import Parameters
-    from quadmodel.simulate import simulate
+    from quadmodel.simulate import MixedBatch, simulate
 
     try:
         lam_a = np.array(lams, dtype=float)
@@ -500,8 +500,6 @@ def fly_sweep(lams: Sequence[float] = LAMBDAS, seeds: Sequence[int] = (0, 1, 2),
     if len(names) == 1:
         ctrl = ctrls[0]
     else:
-        from quadmodel.scenarios import MixedBatch   # scenarios imports this module lazily too
-
         ctrl = MixedBatch([(c, range(i * n, (i + 1) * n)) for i, c in enumerate(ctrls)])
     B = n * len(names)
     start = np.tile([paths[0].center[0], paths[0].center[1], Z_REF], (B, 1))
@@ -521,7 +519,7 @@ def lambda_sweep(lams: Sequence[float] = LAMBDAS, seeds: Sequence[int] = (0, 1, 
     lambda of `lams` [s] and every platform seed of `seeds` (`random_path` of `duration`
     s, default 60, with `path_kwargs`), the vehicle starts in hover at ``(0, 0, -1)`` above
     the platform and tracks eq. 12.1's reference at ``z = -1``, yaw 0. All runs are one
-    `simulate` call (the controllers side by side through `scenarios.MixedBatch`). Returns
+    `simulate` call (the controllers side by side through `simulate.MixedBatch`). Returns
     the tidy table of `tracking_errors` (after `transient` s, default 10) with a
     ``controller`` column, one row per (controller, lambda, seed); `best_lambda` reads it.
 

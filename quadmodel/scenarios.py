@@ -47,7 +47,7 @@ import pandas as pd
 from quadmodel import lq, metrics
 from quadmodel.controllers import LQController, PIDController, PIDGains
 from quadmodel.parameters import VICON_PRECISION_VARIANCE, Parameters
-from quadmodel.simulate import simulate
+from quadmodel.simulate import MixedBatch, simulate
 
 CONTROLLERS = ("PID", "LQ")
 AXES = ("x", "y", "z", "psi")
@@ -70,41 +70,6 @@ class ScenarioError(ValueError):
 
 
 # --- batching several controllers in one simulation --------------------------------------
-
-class MixedBatch:
-    """One controller object for a batch whose runs use different controllers.
-
-    ``MixedBatch([(ctrl_a, rows_a), (ctrl_b, rows_b)])`` steps ``ctrl_a`` on the batch rows
-    ``rows_a`` and so on; every row belongs to exactly one controller. It has the
-    ``reset(y0)`` / ``step(y, r)`` protocol of `quadmodel.simulate`, so PID and LQ runs share
-    one simulation (its cost is mostly per time step, not per run).
-    """
-
-    def __init__(self, parts: Sequence[tuple[object, Sequence[int]]]):
-        rows = [np.asarray(r, dtype=int) for _, r in parts]
-        allrows = np.concatenate(rows) if rows else np.array([], int)
-        if allrows.size == 0 or np.unique(allrows).size != allrows.size:
-            raise ScenarioError("MixedBatch rows must be non-empty and each row in one part")
-        if not np.array_equal(np.sort(allrows), np.arange(allrows.size)):
-            raise ScenarioError(f"MixedBatch rows must cover 0..B-1, got {sorted(allrows)}")
-        self.parts = [(c, r) for (c, _), r in zip(parts, rows)]
-        self.size = int(allrows.size)
-
-    def reset(self, y0) -> None:
-        y0 = np.asarray(y0, dtype=float)
-        if y0.shape != (self.size, 6):
-            raise ScenarioError(f"y0 must have shape ({self.size}, 6), got {y0.shape}")
-        for ctrl, rows in self.parts:
-            ctrl.reset(y0[rows])
-
-    def step(self, y, r) -> np.ndarray:
-        y = np.asarray(y, dtype=float)
-        r = np.broadcast_to(np.asarray(r, dtype=float), (self.size, 4))
-        u = np.empty((self.size, 4))
-        for ctrl, rows in self.parts:
-            u[rows] = ctrl.step(y[rows], r[rows])
-        return u
-
 
 class StickDeadZone:
     """Wrap a controller so that the plant sees one stick through a dead zone.

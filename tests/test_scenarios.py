@@ -10,9 +10,8 @@ import pytest
 
 from quadmodel import scenarios
 from quadmodel.controllers import PIDController
-from quadmodel.scenarios import (Campaign, MixedBatch, ScenarioError, StickDeadZone,
-                                 FlightRun)
-from quadmodel.simulate import simulate
+from quadmodel.scenarios import Campaign, FlightRun, ScenarioError, StickDeadZone
+from quadmodel.simulate import MixedBatch, SimulationError, simulate
 
 
 def test_flight_test_references_follow_appendix_a4():
@@ -129,7 +128,7 @@ def test_mixed_batch_equals_separate_simulations(p, design):
     for k, (name, ref, run) in enumerate(jobs):
         alone = simulate(factories[name](), ref, 0.5, runs=[run], battery=True, **kw)
         assert np.array_equal(both.x[k], alone.x[0]) and np.array_equal(both.u[k], alone.u[0])
-    with pytest.raises(ScenarioError, match="cover"):
+    with pytest.raises(SimulationError, match="cover"):
         MixedBatch([(PIDController(), [0, 2])])
 
 
