@@ -49,6 +49,11 @@ from scipy import signal
 from quadmodel import forces, linear
 from quadmodel.parameters import Parameters, check_finite_numbers
 
+try:
+    import numba
+except ImportError:                       # the numpy steps below are used instead
+    numba = None
+
 PID_MEASUREMENTS = ("x", "y", "z", "phi", "theta", "psi")          # Vicon, eq. 7.25
 PID_REFERENCES = ("x_ref", "y_ref", "z_ref", "psi_ref")
 PID_STICKS = ("S_phi", "S_theta", "S_col", "S_psi")                 # Table 1.1 units
@@ -221,19 +226,51 @@ def _signal(value, name: str, n: int, error: type[ValueError] = PIDError) -> np.
     return a
 
 
-def _step_signals(y, r, batch: tuple[int, ...], error: type[ValueError]
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Checked copies of a step's measurement ``y`` (batch x 6) and reference ``r``
-    (broadcast to batch x 4), for a controller engaged on `batch` vehicles."""
-    y = _signal(y, "y", 6, error)
-    if y.shape != batch + (6,):
-        raise error(f"y must have shape {batch + (6,)} (as at reset), got {y.shape}")
-    r = _signal(r, "r", 4, error)
+def _as_float(value, name: str, error: type[ValueError]) -> np.ndarray:
+    """`value` as a float array, without a copy when it already is one."""
     try:
-        r = np.array(np.broadcast_to(r, batch + (4,)))
-    except ValueError:
-        raise error(f"r of shape {r.shape} does not fit the batch {batch}") from None
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise error(f"{name} must be numeric, got {value!r}") from None
+
+
+def _step_inputs(y, r, batch: tuple[int, ...], error: type[ValueError]
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """A step's measurement ``y`` (batch x 6) and reference ``r`` (broadcast to batch x 4)
+    for a controller engaged on `batch` vehicles, shapes checked.
+
+    Not copied and not checked for finiteness: the step only reads them, and its result
+    depends on every entry of both, so a non-finite input shows as a non-finite result;
+    `_check_finite_inputs` then names it before any state is updated. This keeps the checks
+    at the public boundary at a few attribute look-ups per call.
+    """
+    y, r = _as_float(y, "y", error), _as_float(r, "r", error)
+    if y.shape != batch + (6,):
+        if y.ndim == 0 or y.shape[-1] != 6:
+            raise error(f"y must have 6 entries on its last axis, got shape {y.shape}")
+        raise error(f"y must have shape {batch + (6,)} (as at reset), got {y.shape}")
+    if r.shape != batch + (4,):
+        if r.ndim == 0 or r.shape[-1] != 4:
+            raise error(f"r must have 4 entries on its last axis, got shape {r.shape}")
+        try:
+            r = np.broadcast_to(r, batch + (4,))
+        except ValueError:
+            raise error(f"r of shape {r.shape} does not fit the batch {batch}") from None
     return y, r
+
+
+def _check_finite_inputs(y, r, error: type[ValueError]) -> None:
+    """Raise `error` naming the first non-finite entry of `y` or `r`; called only when a
+    step's result is non-finite. With both finite it returns: the controller's own state
+    has diverged, and the step goes on as it always did (non-finite sticks, which the
+    caller sees)."""
+    _signal(y, "y", 6, error)
+    _signal(r, "r", 4, error)
+
+
+def _plane(a, b, c, s):
+    """``[c s; -s c] [a; b]``: a plane rotation as in eq. 3.1-3.3 (``c, s`` = cos, sin)."""
+    return c * a + s * b, c * b - s * a
 
 
 # --- state-vector block (Fig. 10.3) ------------------------------------------------------
@@ -277,6 +314,14 @@ class PIDStateVector:
         if y.shape != self._prev.shape:
             raise PIDError(f"y must have shape {self._prev.shape} (as at reset), "
                            f"got {y.shape}")
+        state, z, _, _ = self._advance(y)
+        self._commit(y, z)
+        return state
+
+    def _advance(self, y: np.ndarray):
+        """``(state, z, cos, sin)`` for a measurement `y` of the batch's shape: the 12-vector,
+        the filter state after this sample and cos, sin of the measured ``phi, theta, psi``.
+        Nothing is stored (`_commit` does), so a caller can check its own result first."""
         d = y - self._prev
         d[..., 3:] = wrap_angle(d[..., 3:])
         d /= self.gains.T
@@ -285,12 +330,27 @@ class PIDStateVector:
         z_new = np.empty_like(z)
         z_new[0] = b[1] * d - a[1] * out + z[1]
         z_new[1] = b[2] * d - a[2] * out
-        self._z = z_new
-        self._prev = y
-        phi, theta, psi = y[..., 3], y[..., 4], y[..., 5]
-        v_b = np.einsum("...ij,...j->...i", body_from_earth(phi, theta, psi), out[..., :3])
-        w_b = np.einsum("...ij,...j->...i", body_rates_matrix(phi, theta), out[..., 3:])
-        return np.concatenate([y, v_b, w_b], axis=-1)
+        # b_v = C_x(phi) C_y(theta) C_z(psi) e_v (eq. 3.4) and b_omega = bH_e Theta_dot
+        # (eq. 3.7) = C_x(phi) [w0 - st w2, w1, ct w2], as plane rotations: the same vectors
+        # as the matrices of `body_from_earth` / `body_rates_matrix` (to rounding), without
+        # building a 3x3 matrix per vehicle.
+        cos, sin = np.cos(y[..., 3:]), np.sin(y[..., 3:])
+        cf, ct_, cp = cos[..., 0], cos[..., 1], cos[..., 2]
+        sf, st, sp_ = sin[..., 0], sin[..., 1], sin[..., 2]
+        q0, q1 = _plane(out[..., 0], out[..., 1], cp, sp_)          # C_z(psi), eq. 3.3
+        p2, p0 = _plane(out[..., 2], q0, ct_, st)                   # C_y(theta), eq. 3.2
+        state = np.empty(y.shape[:-1] + (12,))
+        state[..., :6] = y
+        state[..., 6] = p0
+        state[..., 7], state[..., 8] = _plane(q1, p2, cf, sf)       # C_x(phi), eq. 3.1
+        w2 = out[..., 5]
+        state[..., 9] = out[..., 3] - st * w2
+        state[..., 10], state[..., 11] = _plane(out[..., 4], ct_ * w2, cf, sf)
+        return state, z_new, cos, sin
+
+    def _commit(self, y: np.ndarray, z: np.ndarray) -> None:
+        self._prev = np.array(y, dtype=float)      # a copy: the caller may reuse its array
+        self._z = z
 
 
 # --- runtime controller ------------------------------------------------------------------
@@ -311,6 +371,11 @@ class PIDController:
         self.gains = gains or PIDGains()
         self.params = params or Parameters()
         self._sv = PIDStateVector(self.gains)
+        g = self.gains
+        # Per-channel gains of the x, y, z position PI and the yaw PI, in the order of r.
+        self._kp = np.array([g.kp_x, g.kp_y, g.kp_z, g.kp_psi])
+        self._ki = np.array([g.ki_x, g.ki_y, g.ki_z, g.ki_psi])
+        self._ref_cols = [PID_MEASUREMENTS.index(n) for n in ("x", "y", "z", "psi")]
         self._i: np.ndarray | None = None
         self._u_hover: np.ndarray | None = None
         self.last_state: np.ndarray | None = None
@@ -350,40 +415,36 @@ class PIDController:
 
     def step(self, y, r) -> np.ndarray:
         """Sticks ``[S_phi, S_theta, S_col, S_psi]`` for measurement `y` and reference `r`."""
-        if self._i is None:
+        i = self._i
+        if i is None:
             raise PIDError("controller not engaged: call reset(y0) first")
-        batch = self._i.shape[:-1]
-        y, r = _step_signals(y, r, batch, PIDError)
+        y, r = _step_inputs(y, r, i.shape[:-1], PIDError)
         g = self.gains
-        s = self._sv.step(y)
-        self.last_state = s
-        phi, theta, psi = y[..., 3], y[..., 4], y[..., 5]
+        s, z, cos, sin = self._sv._advance(y)
         v1, v2, v3 = s[..., 6], s[..., 7], s[..., 8]
 
-        # Position PI in the earth frame (eq. 10.3), integrator output i[k].
-        e = np.empty(batch + (4,))
-        e[..., :3] = r[..., :3] - y[..., :3]
-        e[..., 3] = wrap_angle(r[..., 3] - psi)
-        i = self._i
-        vx = g.kp_x * e[..., 0] + g.ki_x * i[..., 0]
-        vy = g.kp_y * e[..., 1] + g.ki_y * i[..., 1]
-        vz = g.kp_z * e[..., 2] + g.ki_z * i[..., 2]
+        # Errors of x, y, z and the wrapped yaw error; PI outputs with the integrators i[k]:
+        # the velocity references of eq. 10.3 (earth frame) and S_psi.
+        e = r - y.take(self._ref_cols, -1)
+        e[..., 3] = wrap_angle(r[..., 3] - y[..., 5])
+        v = self._kp * e + self._ki * i
         # Into the body frame by the yaw rotation C_z(psi) (ch. 10.1, eq. 3.3); z unchanged.
-        c, sn = np.cos(psi), np.sin(psi)
-        v1_ref = c * vx + sn * vy
-        v2_ref = -sn * vx + c * vy
+        v1_ref, v2_ref = _plane(v[..., 0], v[..., 1], cos[..., 2], sin[..., 2])
         # Velocity P with the subtraction K (eq. 10.2). Pitch: v1_dot = -g theta (eq. 7.8),
         # so the pitch reference has the opposite sign; roll: v2_dot = +g phi (eq. 7.9).
-        theta_ref = -(v1_ref - g.K * v1)
-        phi_ref = v2_ref - g.K * v2
-        u = np.empty(batch + (4,))
-        u[..., 0] = g.kp_phi * (phi_ref - phi)          # eq. 10.1
-        u[..., 1] = g.kp_theta * (theta_ref - theta)    # eq. 10.1 for pitch
+        u = np.empty_like(v)
+        u[..., 0] = g.kp_phi * (v2_ref - g.K * v2 - y[..., 3])             # eq. 10.1
+        u[..., 1] = g.kp_theta * (-(v1_ref - g.K * v1) - y[..., 4])        # eq. 10.1, pitch
         # z down, larger S_col = less thrust = more downward F_z: S_col rises with v3_ref - v3.
-        u[..., 2] = self._u_hover + g.kp_vz * (vz - v3)
-        u[..., 3] = g.kp_psi * e[..., 3] + g.ki_psi * i[..., 3]
+        u[..., 2] = self._u_hover + g.kp_vz * (v[..., 2] - v3)
+        u[..., 3] = v[..., 3]
+        # u depends on every entry of y and r: a finite u means finite inputs.
+        if not np.isfinite(u).all():
+            _check_finite_inputs(y, r, PIDError)
+        self._sv._commit(y, z)
+        self.last_state = s
         self._i = i + g.T * e                           # forward Euler
-        return np.clip(u, -g.limit, g.limit)
+        return np.minimum(np.maximum(u, -g.limit), g.limit)
 
 
 # --- linearised analysis -----------------------------------------------------------------
@@ -629,6 +690,13 @@ class LQController:
     There is no anti-windup (the report describes none). Deterministic; arguments are never
     modified; a leading batch shape ``(B, 6)`` / ``(B, 4)`` runs B independent vehicles
     (fixed at `reset`).
+
+    Runtime: `step` runs `_lq_step_kernel` compiled with numba (a few microseconds per call
+    for one vehicle), or `_step_numpy` without numba; both compute the equations above and
+    agree with each other and with the term-by-term products to rounding (tested), and each
+    gives a vehicle the same bits whatever its batch. Inputs are checked for shape at every
+    call and for finiteness through the result, before any state changes. Gains, limit and
+    constants are read at construction: make a new controller to change them.
     """
 
     def __init__(self, params: Parameters | None = None, design=None, *,
@@ -668,6 +736,51 @@ class LQController:
         self._xhat: np.ndarray | None = None
         self._xi: np.ndarray | None = None
         self.last_unsaturated: np.ndarray | None = None
+        self._runtime_matrices()
+
+    def _runtime_matrices(self) -> None:
+        """The products of `_step_numpy` as matrices on one stacked vector ``w``.
+
+        ``w`` holds ``[x_hat (15), r (4), x_i (4), y (6), u_obs (4)]`` in the order
+        `_w_order`: the xy pairs of the first four first, interleaved (``w[..., :8:2]`` are
+        the x, ``w[..., 1:8:2]`` the y components, rotated together), then the rest.
+        ``K_w w = -(Ks x_hat + Kr r + Ki x_i)``, ``H_w w = H x_hat``,
+        ``PG_w w = Phi x_hat + Gamma u_obs`` (eq. 11.57). One product per sum instead of
+        one per term: the results differ from the term-by-term sums only by rounding, and
+        are still computed row by row (`_rowwise`), the same bits whatever the batch size.
+        The innovation ``y - H x_hat`` is formed before ``L`` multiplies it, as in the
+        equation: folding it into ``Phi - L H`` would cancel two large terms at the yaw.
+        """
+        n, k = self.Gamma.shape
+        cols = {"x_hat": n, "r": 4, "x_i": 4, "y": 6, "u_obs": k}
+        start = dict(zip(cols, np.cumsum([0] + list(cols.values()))))
+        width = start["u_obs"] + k
+        K = np.zeros((k, width))
+        K[:, :n] = -self.Ks
+        K[:, start["r"]:start["r"] + 4] = -self.Kr
+        K[:, start["x_i"]:start["x_i"] + 4] = -self.Ki
+        Hw = np.zeros((6, width))
+        Hw[:, :n] = self.H
+        PG = np.zeros((n, width))
+        PG[:, :n] = self.Phi
+        PG[:, start["u_obs"]:start["u_obs"] + k] = self.Gamma
+        pairs = [start[b] + j for b in ("x_hat", "r", "x_i", "y") for j in _XY]
+        order = pairs + [c for c in range(width) if c not in pairs]
+        self._w_order = np.array(order)
+        self._K_w, self._H_w, self._PG_w = K[:, order], Hw[:, order], PG[:, order]
+        self._w_y = np.array([order.index(start["y"] + j) for j in range(6)])
+        self._w_psi = order.index(start["y"] + 5)
+        self._w_psi_r = order.index(start["r"] + 3)
+        self._w_u = slice(order.index(start["u_obs"]), order.index(start["u_obs"]) + k)
+        # sticks = u / scale + offset and u_obs = (sticks - offset) * scale: identity on
+        # S_phi, S_theta, S_psi; on the collective S_col = S_hover - F_z / slope.
+        self._u_scale = np.array([1.0, 1.0, -self.slope, 1.0])
+        self._u_offset = np.array([0.0, 0.0, self.s_hover, 0.0])
+        # The compiled step's arguments (`_lq_step_kernel`).
+        self._kernel_matrices = tuple(np.ascontiguousarray(M) for M in (
+            self.Ks, self.Kr, self.Ki, self.Phi, self.Gamma, self.L, self.H))
+        self._kernel_constants = np.array([self.T, self.limit, self.s_hover, self.slope,
+                                           float(self.yaw_scheduling)])
 
     @property
     def batch_shape(self) -> tuple[int, ...] | None:
@@ -712,34 +825,166 @@ class LQController:
         xhat[..., :6] = y0
         self._xhat = xhat
         self._xi = np.zeros(y0.shape[:-1] + (4,))
+        self._slot = np.zeros(y0.shape[:-1] + (self.Gamma.shape[1],))
         self.last_unsaturated = None
 
     def step(self, y, r) -> np.ndarray:
         """Sticks ``[S_phi, S_theta, S_col, S_psi]`` for measurement `y` and reference `r`."""
-        if self._xhat is None:
-            raise LQControllerError("controller not engaged: call reset(y0) first")
-        batch = self._xhat.shape[:-1]
-        y, r = _step_signals(y, r, batch, LQControllerError)
         xhat, xi = self._xhat, self._xi
-        # Yaw: measurement continuous with the estimate, reference within +-pi of it.
-        y[..., 5] = xhat[..., 5] + wrap_angle(y[..., 5] - xhat[..., 5])
-        r[..., 3] = y[..., 5] + wrap_angle(r[..., 3] - y[..., 5])
-        psi = y[..., 5] if self.yaw_scheduling else np.zeros(batch)
-
-        # Heading frame (identity without scheduling): x_hat, y, r, x_i rotated by C_z(psi).
-        zhat = rotate_xy(xhat, psi)
-        u = -(_rowwise(self.Ks, zhat) + _rowwise(self.Kr, rotate_xy(r, psi))
-              + _rowwise(self.Ki, rotate_xy(xi, psi)))
-        self.last_unsaturated = u.copy()
-        sticks = u.copy()
-        sticks[..., 2] = self.stick_from_force(u[..., 2])
-        sticks = np.clip(sticks, -self.limit, self.limit)
-
-        # Observer with what the plant got: saturated sticks, collective back to force.
-        u_obs = sticks.copy()
-        u_obs[..., 2] = self.force_from_stick(sticks[..., 2])
-        znext = (_rowwise(self.Phi, zhat) + _rowwise(self.Gamma, u_obs)
-                 + _rowwise(self.L, rotate_xy(y, psi) - _rowwise(self.H, zhat)))
-        self._xhat = rotate_xy(znext, -psi)
-        self._xi = xi + self.T * (r - y[..., self._ref_rows])   # forward Euler, earth frame
+        if xhat is None:
+            raise LQControllerError("controller not engaged: call reset(y0) first")
+        batch = xhat.shape[:-1]
+        y, r = _step_inputs(y, r, batch, LQControllerError)
+        if _lq_step_compiled is None:
+            return self._step_numpy(xhat, xi, y, r)
+        n, k = self.Gamma.shape
+        flat = (-1,)
+        u, sticks = np.empty((2,) + batch + (k,))
+        xhat_next, xi_next = np.empty(batch + (n,)), np.empty(batch + (4,))
+        finite = _lq_step_compiled(
+            np.ascontiguousarray(xhat).reshape(flat + (n,)),
+            np.ascontiguousarray(xi).reshape(flat + (4,)),
+            np.ascontiguousarray(y).reshape(flat + (6,)),
+            np.ascontiguousarray(r).reshape(flat + (4,)), self._kernel_matrices,
+            self._kernel_constants, u.reshape(flat + (k,)), sticks.reshape(flat + (k,)),
+            xhat_next.reshape(flat + (n,)), xi_next.reshape(flat + (4,)))
+        if not finite:
+            _check_finite_inputs(y, r, LQControllerError)
+        self._xhat, self._xi, self.last_unsaturated = xhat_next, xi_next, u
         return sticks
+
+    def _step_numpy(self, xhat, xi, y, r) -> np.ndarray:
+        """`step` on numpy arrays (without numba): the same equations, vectorised."""
+        # Yaw: measurement continuous with the estimate, reference within +-pi of it.
+        psi = xhat[..., 5] + wrap_angle(y[..., 5] - xhat[..., 5])
+        psi_r = psi + wrap_angle(r[..., 3] - psi)
+        e = r - y.take(self._ref_rows, -1)              # integrated errors, earth frame
+        e[..., 3] = psi_r - psi
+
+        # w: [x_hat, r, x_i, y, u_obs slot] in the order `_w_order` (xy pairs first).
+        w = np.concatenate((xhat, r, xi, y, self._slot), axis=-1).take(self._w_order, -1)
+        w[..., self._w_psi_r], w[..., self._w_psi] = psi_r, psi
+        if self.yaw_scheduling:
+            # Heading frame: the four xy pairs rotated by C_z(psi) (eq. 11.72) at once.
+            c, s = np.cos(psi), np.sin(psi)
+            w[..., :8:2], w[..., 1:8:2] = _plane(w[..., :8:2], w[..., 1:8:2], c[..., None],
+                                                 s[..., None])
+        # u = -Ks z_hat - Kr r - Ki x_i in the heading frame (one stacked gain, zero on the
+        # other columns of w: a non-finite y also makes u non-finite, 0 * nan = nan).
+        u = _rowwise(self._K_w, w)
+        if not np.isfinite(u).all():
+            _check_finite_inputs(y, r, LQControllerError)
+        # Collective to stick, S_col = S_hover - F_z / slope, then the limits; the observer
+        # gets what the plant got, F_z = -slope (S_col_sat - S_hover), written into w.
+        sticks = np.minimum(np.maximum(u / self._u_scale + self._u_offset, -self.limit),
+                            self.limit)
+        np.multiply(sticks - self._u_offset, self._u_scale, out=w[..., self._w_u])
+        # Observer Phi z_hat + Gamma u_obs + L (y - H z_hat) in the heading frame, then back.
+        innovation = w.take(self._w_y, -1) - _rowwise(self._H_w, w)
+        znext = _rowwise(self._PG_w, w) + _rowwise(self.L, innovation)
+        if self.yaw_scheduling:
+            znext[..., 1], znext[..., 0] = _plane(znext[..., 1], znext[..., 0], c, s)
+        self._xhat = znext
+        self._xi = xi + self.T * e                      # forward Euler, earth frame
+        self.last_unsaturated = u
+        return sticks
+
+
+def _wrap(a: float) -> float:
+    """`wrap_angle` of one float (the same expression: Python's ``%`` is ``np.mod``)."""
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _lq_step_kernel(xhat, xi, y, r, matrices, constants, u, sticks, xhat_next, xi_next):
+    """`LQController.step` for ``B`` vehicles, one at a time (compiled with numba).
+
+    Inputs ``(B, .)`` C-contiguous: estimate, integrators, measurement, reference;
+    `matrices` ``(Ks, Kr, Ki, Phi, Gamma, L, H)``, `constants` ``[T, limit, S_hover, slope,
+    yaw_scheduling]``. Fills `u` (unsaturated), `sticks`, `xhat_next`, `xi_next`; returns
+    False, leaving the outputs undefined, if any input is non-finite. Per vehicle the
+    operations are those of `LQController._step_numpy` with each matrix-vector product a
+    sum over the columns in order, so a vehicle's numbers do not depend on its batch.
+    """
+    Ks, Kr, Ki, Phi, Gamma, L, H = matrices
+    T, limit, s_hover, slope = constants[0], constants[1], constants[2], constants[3]
+    schedule = constants[4] != 0.0
+    B, n = xhat.shape
+    k, m, nr = Gamma.shape[1], H.shape[0], r.shape[1]
+    z, zn, uo = np.empty(n), np.empty(n), np.empty(k)
+    rr, xr, yr, innov = np.empty(nr), np.empty(nr), np.empty(m), np.empty(m)
+    for b in range(B):
+        for j in range(m):
+            if not np.isfinite(y[b, j]):
+                return False
+        for j in range(nr):
+            if not np.isfinite(r[b, j]):
+                return False
+        # Yaw: measurement continuous with the estimate, reference within +-pi of it.
+        psi = xhat[b, 5] + _wrap(y[b, 5] - xhat[b, 5])
+        psi_r = psi + _wrap(r[b, 3] - psi)
+        c, s = (np.cos(psi), np.sin(psi)) if schedule else (1.0, 0.0)
+        # Heading frame: the xy pairs rotated by C_z(psi) (eq. 11.72).
+        for j in range(n):
+            z[j] = xhat[b, j]
+        for j in range(nr):
+            rr[j] = r[b, j]
+            xr[j] = xi[b, j]
+        for j in range(m):
+            yr[j] = y[b, j]
+        rr[3], yr[5] = psi_r, psi
+        # The integrators, forward Euler in the earth frame (before rotating rr, yr).
+        xi_next[b, 0] = xi[b, 0] + T * (rr[0] - yr[0])
+        xi_next[b, 1] = xi[b, 1] + T * (rr[1] - yr[1])
+        xi_next[b, 2] = xi[b, 2] + T * (rr[2] - yr[2])
+        xi_next[b, 3] = xi[b, 3] + T * (rr[3] - yr[5])
+        z[0], z[1] = c * xhat[b, 0] + s * xhat[b, 1], -s * xhat[b, 0] + c * xhat[b, 1]
+        rr[0], rr[1] = c * r[b, 0] + s * r[b, 1], -s * r[b, 0] + c * r[b, 1]
+        xr[0], xr[1] = c * xi[b, 0] + s * xi[b, 1], -s * xi[b, 0] + c * xi[b, 1]
+        yr[0], yr[1] = c * y[b, 0] + s * y[b, 1], -s * y[b, 0] + c * y[b, 1]
+        # u = -Ks z_hat - Kr r - Ki x_i; sticks with the collective mapped and saturated;
+        # the observer's input is what the plant got.
+        for i in range(k):
+            a1 = 0.0
+            for j in range(n):
+                a1 += Ks[i, j] * z[j]
+            a2 = 0.0
+            a3 = 0.0
+            for j in range(nr):
+                a2 += Kr[i, j] * rr[j]
+                a3 += Ki[i, j] * xr[j]
+            ui = -(a1 + a2 + a3)
+            u[b, i] = ui
+            si = s_hover - ui / slope if i == 2 else ui
+            si = min(max(si, -limit), limit)
+            sticks[b, i] = si
+            uo[i] = -slope * (si - s_hover) if i == 2 else si
+        # Observer Phi z_hat + Gamma u_obs + L (y - H z_hat), then back to the earth frame.
+        for q in range(m):
+            hz = 0.0
+            for j in range(n):
+                hz += H[q, j] * z[j]
+            innov[q] = yr[q] - hz
+        for i in range(n):
+            a1 = 0.0
+            for j in range(n):
+                a1 += Phi[i, j] * z[j]
+            a2 = 0.0
+            for j in range(k):
+                a2 += Gamma[i, j] * uo[j]
+            a3 = 0.0
+            for q in range(m):
+                a3 += L[i, q] * innov[q]
+            zn[i] = a1 + a2 + a3
+        for i in range(2, n):
+            xhat_next[b, i] = zn[i]
+        xhat_next[b, 0] = c * zn[0] - s * zn[1]
+        xhat_next[b, 1] = s * zn[0] + c * zn[1]
+    return True
+
+
+if numba is not None:
+    # cache=True keeps the machine code between processes (the first call compiles).
+    _wrap = numba.njit(cache=True, inline="always")(_wrap)
+    _lq_step_compiled = numba.njit(cache=True, nogil=True)(_lq_step_kernel)
+else:
+    _lq_step_compiled = None
