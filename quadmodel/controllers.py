@@ -365,6 +365,12 @@ class PIDController:
     "auto" reset of Fig. 10.4 does on engaging. There is no anti-windup (the report
     describes none). Deterministic; arguments are never modified; a leading batch shape
     ``(B, 6)`` / ``(B, 4)`` runs B independent vehicles (fixed at `reset`).
+
+    Runtime: `step` runs `_pid_step_kernel` compiled with numba, or `_step_numpy` (with
+    `PIDStateVector`) without numba; the two agree to rounding (tested) and each gives a
+    vehicle the same bits whatever its batch. Inputs are checked for shape at every call and
+    for finiteness through the result, before any state changes. The gains are read at
+    construction.
     """
 
     def __init__(self, gains: PIDGains | None = None, params: Parameters | None = None):
@@ -376,6 +382,9 @@ class PIDController:
         self._kp = np.array([g.kp_x, g.kp_y, g.kp_z, g.kp_psi])
         self._ki = np.array([g.ki_x, g.ki_y, g.ki_z, g.ki_psi])
         self._ref_cols = [PID_MEASUREMENTS.index(n) for n in ("x", "y", "z", "psi")]
+        # The compiled step's gains (`_pid_step_kernel`).
+        self._kernel_gains = np.concatenate([self._kp, self._ki, [
+            g.K, g.kp_phi, g.kp_theta, g.kp_vz, g.T, g.limit]])
         self._i: np.ndarray | None = None
         self._u_hover: np.ndarray | None = None
         self.last_state: np.ndarray | None = None
@@ -418,7 +427,28 @@ class PIDController:
         i = self._i
         if i is None:
             raise PIDError("controller not engaged: call reset(y0) first")
-        y, r = _step_inputs(y, r, i.shape[:-1], PIDError)
+        batch = i.shape[:-1]
+        y, r = _step_inputs(y, r, batch, PIDError)
+        if _pid_step_compiled is None:
+            return self._step_numpy(i, y, r)
+        sv, flat = self._sv, (-1,)
+        sticks, i_next = np.empty(batch + (4,)), np.empty(batch + (4,))
+        state, z = np.empty(batch + (12,)), np.empty((2,) + batch + (6,))
+        finite = _pid_step_compiled(
+            np.ascontiguousarray(y).reshape(flat + (6,)),
+            np.ascontiguousarray(r).reshape(flat + (4,)), sv._prev.reshape(flat + (6,)),
+            sv._z.reshape((2, -1, 6)), np.ascontiguousarray(i).reshape(flat + (4,)),
+            self._u_hover.reshape(flat), sv._b, sv._a, self._kernel_gains,
+            sticks.reshape(flat + (4,)), state.reshape(flat + (12,)), z.reshape((2, -1, 6)),
+            i_next.reshape(flat + (4,)))
+        if not finite:
+            _check_finite_inputs(y, r, PIDError)
+        sv._commit(y, z)
+        self.last_state, self._i = state, i_next
+        return sticks
+
+    def _step_numpy(self, i, y, r) -> np.ndarray:
+        """`step` on numpy arrays (without numba): the same equations, vectorised."""
         g = self.gains
         s, z, cos, sin = self._sv._advance(y)
         v1, v2, v3 = s[..., 6], s[..., 7], s[..., 8]
@@ -988,3 +1018,66 @@ if numba is not None:
     _lq_step_compiled = numba.njit(cache=True, nogil=True)(_lq_step_kernel)
 else:
     _lq_step_compiled = None
+
+
+def _pid_step_kernel(y, r, prev, z, i, u_hover, b, a, gains, sticks, state, z_next, i_next):
+    """`PIDController.step` for ``B`` vehicles, one at a time (compiled with numba).
+
+    Inputs C-contiguous: measurement ``(B, 6)``, reference ``(B, 4)``, the state-vector
+    block's previous measurement ``(B, 6)`` and filter state ``(2, B, 6)``, integrators
+    ``(B, 4)``, hover sticks ``(B,)``, Butterworth ``b, a``, `gains` ``[kp_x, kp_y, kp_z,
+    kp_psi, ki_x, ki_y, ki_z, ki_psi, K, kp_phi, kp_theta, kp_vz, T, limit]``. Fills
+    `sticks`, the 12-vector `state`, `z_next`, `i_next`; returns False, leaving them
+    undefined, if any input is non-finite. The operations of
+    `PIDStateVector._advance` and `PIDController._step_numpy`, vehicle by vehicle.
+    """
+    K, kp_phi, kp_theta, kp_vz, T, limit = (gains[8], gains[9], gains[10], gains[11],
+                                            gains[12], gains[13])
+    B = y.shape[0]
+    out, e = np.empty(6), np.empty(4)
+    for v in range(B):
+        for j in range(6):
+            if not np.isfinite(y[v, j]):
+                return False
+        for j in range(4):
+            if not np.isfinite(r[v, j]):
+                return False
+        # State-vector block (Fig. 10.3): backward differences (angles wrapped), filtered.
+        for j in range(6):
+            d = y[v, j] - prev[v, j]
+            if j >= 3:
+                d = _wrap(d)
+            d /= T
+            out[j] = b[0] * d + z[0, v, j]
+            z_next[0, v, j] = b[1] * d - a[1] * out[j] + z[1, v, j]
+            z_next[1, v, j] = b[2] * d - a[2] * out[j]
+            state[v, j] = y[v, j]
+        cf, ct_, cp = np.cos(y[v, 3]), np.cos(y[v, 4]), np.cos(y[v, 5])
+        sf, st, sp_ = np.sin(y[v, 3]), np.sin(y[v, 4]), np.sin(y[v, 5])
+        q0, q1 = cp * out[0] + sp_ * out[1], cp * out[1] - sp_ * out[0]   # C_z(psi)
+        p2, p0 = ct_ * out[2] + st * q0, ct_ * q0 - st * out[2]           # C_y(theta)
+        state[v, 6] = p0
+        state[v, 7], state[v, 8] = cf * q1 + sf * p2, cf * p2 - sf * q1   # C_x(phi)
+        w2 = ct_ * out[5]
+        state[v, 9] = out[3] - st * out[5]
+        state[v, 10], state[v, 11] = cf * out[4] + sf * w2, cf * w2 - sf * out[4]
+        # Position and yaw PI, C_z(psi) into the body frame, velocity and attitude P.
+        for j in range(3):
+            e[j] = r[v, j] - y[v, j]
+        e[3] = _wrap(r[v, 3] - y[v, 5])
+        vx = gains[0] * e[0] + gains[4] * i[v, 0]
+        vy = gains[1] * e[1] + gains[5] * i[v, 1]
+        vz = gains[2] * e[2] + gains[6] * i[v, 2]
+        v1_ref, v2_ref = cp * vx + sp_ * vy, cp * vy - sp_ * vx
+        sticks[v, 0] = kp_phi * (v2_ref - K * state[v, 7] - y[v, 3])
+        sticks[v, 1] = kp_theta * (-(v1_ref - K * state[v, 6]) - y[v, 4])
+        sticks[v, 2] = u_hover[v] + kp_vz * (vz - state[v, 8])
+        sticks[v, 3] = gains[3] * e[3] + gains[7] * i[v, 3]
+        for j in range(4):
+            sticks[v, j] = min(max(sticks[v, j], -limit), limit)
+            i_next[v, j] = i[v, j] + T * e[j]
+    return True
+
+
+_pid_step_compiled = (numba.njit(cache=True, nogil=True)(_pid_step_kernel)
+                      if numba is not None else None)

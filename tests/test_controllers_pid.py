@@ -309,6 +309,126 @@ def test_arguments_are_not_modified_and_read_only_arrays_work():
     assert ctrl.step(y, r)[0] != 99.0
 
 
+# --- the runtime step against its first implementation, compiled and numpy paths --------
+
+def _reference_pid_step(ctrl, prev, z, i, y, r):
+    """``(sticks, state, z_next, i_next)`` of the first `PIDController.step` (3x3 matrices
+    of `body_from_earth` / `body_rates_matrix` per vehicle, one operation per channel)."""
+    g = ctrl.gains
+    b, a = C.pid_butterworth(g)
+    d = y - prev
+    d[..., 3:] = C.wrap_angle(d[..., 3:])
+    d /= g.T
+    out = b[0] * d + z[0]
+    z_next = np.stack([b[1] * d - a[1] * out + z[1], b[2] * d - a[2] * out])
+    phi, theta, psi = y[..., 3], y[..., 4], y[..., 5]
+    v_b = np.einsum("...ij,...j->...i", C.body_from_earth(phi, theta, psi), out[..., :3])
+    w_b = np.einsum("...ij,...j->...i", C.body_rates_matrix(phi, theta), out[..., 3:])
+    s = np.concatenate([y, v_b, w_b], axis=-1)
+    e = np.concatenate([r[..., :3] - y[..., :3], C.wrap_angle(r[..., 3:] - psi[..., None])],
+                       axis=-1)
+    vx = g.kp_x * e[..., 0] + g.ki_x * i[..., 0]
+    vy = g.kp_y * e[..., 1] + g.ki_y * i[..., 1]
+    vz = g.kp_z * e[..., 2] + g.ki_z * i[..., 2]
+    c, sn = np.cos(psi), np.sin(psi)
+    v1_ref, v2_ref = c * vx + sn * vy, -sn * vx + c * vy
+    u = np.stack([g.kp_phi * (v2_ref - g.K * s[..., 7] - phi),
+                  g.kp_theta * (-(v1_ref - g.K * s[..., 6]) - theta),
+                  S_HOVER + g.kp_vz * (vz - s[..., 8]),
+                  g.kp_psi * e[..., 3] + g.ki_psi * i[..., 3]], axis=-1)
+    return np.clip(u, -g.limit, g.limit), s, z_next, i + g.T * e
+
+
+def flight_signals(K=300, B=3, seed=4):
+    """Positions wandering by mm per sample, attitude oscillating by a few degrees, yaw
+    drifting across +-pi both ways; references stepping far enough to saturate."""
+    rng = np.random.default_rng(seed)
+    y = np.empty((K, B, 6))
+    y[..., :3] = rng.normal(0, 0.2, (B, 3)) + np.cumsum(rng.normal(0, 0.004, (K, B, 3)), 0)
+    y[..., 3:5] = 0.05 * np.sin(np.linspace(0, 9, K))[:, None, None] + rng.normal(
+        0, 0.003, (K, B, 2))
+    drift = np.linspace(0, 1.5, K)[:, None] * np.array([1.0, -1.0, 0.2])[:B]
+    y[..., 5] = C.wrap_angle(np.array([2.5, -2.5, 0.1])[:B] + drift)
+    r = np.zeros((K, B, 4))
+    r[:, :, 2] = -1.0
+    r[K // 5:] = [4.0, -3.0, -3.0, 3.1]
+    r[K // 2:, 1:] = [-0.5, 0.5, -0.8, -3.1]
+    return y, r
+
+
+@pytest.fixture(params=["compiled", "numpy"])
+def path(request, monkeypatch):
+    """The numba step, then the numpy step used when numba is not installed."""
+    if request.param == "compiled" and C._pid_step_compiled is None:
+        pytest.skip("numba is not installed")
+    if request.param == "numpy":
+        monkeypatch.setattr(C, "_pid_step_compiled", None)
+    return request.param
+
+
+def test_step_equals_the_first_implementation(path):
+    """Fed the same signals from the same state at every sample: sticks, 12-vector, filter
+    state and integrators within 1e-12 (relative to 1 + |value|; the plane rotations
+    differ from the matrix products by rounding only), saturated samples included."""
+    y, r = flight_signals()
+    ctrl = engaged(y[0])
+    saturated = 0
+    for yk, rk in zip(y, r):
+        prev, z, i = ctrl._sv._prev.copy(), ctrl._sv._z.copy(), ctrl.integrators
+        want = _reference_pid_step(ctrl, prev, z, i, yk, rk)
+        got = (ctrl.step(yk, rk), ctrl.last_state, ctrl._sv._z, ctrl.integrators)
+        for a, b in zip(got, want):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+        saturated += int(np.sum(np.abs(want[0]) == G.limit))
+    assert saturated > 10
+
+
+def test_each_vehicle_is_the_same_bits_whatever_its_batch(path):
+    y, r = flight_signals(K=80)
+    groups = [[0, 1, 2], [0, 1], [2], [1]]
+    ctrls = [engaged(y[0, g]) for g in groups]
+    for yk, rk in zip(y, r):
+        full = ctrls[0].step(yk, rk)
+        for c, g in zip(ctrls[1:], groups[1:]):
+            assert np.array_equal(c.step(yk[g], rk[g]), full[g])
+            assert np.array_equal(c.last_state, ctrls[0].last_state[g])
+
+
+def test_compiled_and_numpy_steps_agree_over_a_run(monkeypatch):
+    if C._pid_step_compiled is None:
+        pytest.skip("numba is not installed")
+    y, r = flight_signals()
+    a, b = engaged(y[0]), engaged(y[0])
+    kernel = C._pid_step_compiled
+    for yk, rk in zip(y, r):
+        ua = a.step(yk, rk)
+        monkeypatch.setattr(C, "_pid_step_compiled", None)
+        ub = b.step(yk, rk)
+        monkeypatch.setattr(C, "_pid_step_compiled", kernel)
+        np.testing.assert_allclose(ua, ub, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(a.last_state, b.last_state, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("which, index", [("y", i) for i in range(6)]
+                         + [("r", i) for i in range(4)])
+def test_a_non_finite_input_is_named_and_changes_nothing(path, which, index):
+    y, r = flight_signals(K=3, B=2)
+    ctrl = engaged(y[0])
+    ctrl.step(y[0], r[0])
+    before = (ctrl.integrators, ctrl._sv._prev.copy(), ctrl._sv._z.copy(),
+              ctrl.last_state.copy())
+    for bad in (np.nan, np.inf):
+        yk, rk = y[1].copy(), r[1].copy()
+        (yk if which == "y" else rk)[0, index] = bad
+        with np.errstate(invalid="ignore", over="ignore"):
+            with pytest.raises(C.PIDError, match=rf"{which} has non-finite value\(s\), the "
+                                                 rf"first at index \[0, {index}\]"):
+                ctrl.step(yk, rk)
+    after = (ctrl.integrators, ctrl._sv._prev, ctrl._sv._z, ctrl.last_state)
+    for x0, x1 in zip(before, after):
+        assert np.array_equal(x0, x1)
+
+
 # --- linear closed loop and margins --------------------------------------------------------
 
 def test_linear_closed_loop_is_stable(closed_loop):
