@@ -722,9 +722,9 @@ class LQController:
     (fixed at `reset`).
 
     Runtime: `step` runs `_lq_step_kernel` compiled with numba (a few microseconds per call
-    for one vehicle), or `_step_numpy` without numba; both compute the equations above and
-    agree with each other and with the term-by-term products to rounding (tested), and each
-    gives a vehicle the same bits whatever its batch. Inputs are checked for shape at every
+    for one vehicle), or `_step_numpy` without numba; both compute the equations above, the
+    numpy step with the operations of the first implementation (bit for bit), the compiled
+    one to rounding (tested), and each gives a vehicle the same bits whatever its batch. Inputs are checked for shape at every
     call and for finiteness through the result, before any state changes. Gains, limit and
     constants are read at construction: make a new controller to change them.
     """
@@ -766,46 +766,6 @@ class LQController:
         self._xhat: np.ndarray | None = None
         self._xi: np.ndarray | None = None
         self.last_unsaturated: np.ndarray | None = None
-        self._runtime_matrices()
-
-    def _runtime_matrices(self) -> None:
-        """The products of `_step_numpy` as matrices on one stacked vector ``w``.
-
-        ``w`` holds ``[x_hat (15), r (4), x_i (4), y (6), u_obs (4)]`` in the order
-        `_w_order`: the xy pairs of the first four first, interleaved (``w[..., :8:2]`` are
-        the x, ``w[..., 1:8:2]`` the y components, rotated together), then the rest.
-        ``K_w w = -(Ks x_hat + Kr r + Ki x_i)``, ``H_w w = H x_hat``,
-        ``PG_w w = Phi x_hat + Gamma u_obs`` (eq. 11.57). One product per sum instead of
-        one per term: the results differ from the term-by-term sums only by rounding, and
-        are still computed row by row (`_rowwise`), the same bits whatever the batch size.
-        The innovation ``y - H x_hat`` is formed before ``L`` multiplies it, as in the
-        equation: folding it into ``Phi - L H`` would cancel two large terms at the yaw.
-        """
-        n, k = self.Gamma.shape
-        cols = {"x_hat": n, "r": 4, "x_i": 4, "y": 6, "u_obs": k}
-        start = dict(zip(cols, np.cumsum([0] + list(cols.values()))))
-        width = start["u_obs"] + k
-        K = np.zeros((k, width))
-        K[:, :n] = -self.Ks
-        K[:, start["r"]:start["r"] + 4] = -self.Kr
-        K[:, start["x_i"]:start["x_i"] + 4] = -self.Ki
-        Hw = np.zeros((6, width))
-        Hw[:, :n] = self.H
-        PG = np.zeros((n, width))
-        PG[:, :n] = self.Phi
-        PG[:, start["u_obs"]:start["u_obs"] + k] = self.Gamma
-        pairs = [start[b] + j for b in ("x_hat", "r", "x_i", "y") for j in _XY]
-        order = pairs + [c for c in range(width) if c not in pairs]
-        self._w_order = np.array(order)
-        self._K_w, self._H_w, self._PG_w = K[:, order], Hw[:, order], PG[:, order]
-        self._w_y = np.array([order.index(start["y"] + j) for j in range(6)])
-        self._w_psi = order.index(start["y"] + 5)
-        self._w_psi_r = order.index(start["r"] + 3)
-        self._w_u = slice(order.index(start["u_obs"]), order.index(start["u_obs"]) + k)
-        # sticks = u / scale + offset and u_obs = (sticks - offset) * scale: identity on
-        # S_phi, S_theta, S_psi; on the collective S_col = S_hover - F_z / slope.
-        self._u_scale = np.array([1.0, 1.0, -self.slope, 1.0])
-        self._u_offset = np.array([0.0, 0.0, self.s_hover, 0.0])
         # The compiled step's arguments (`_lq_step_kernel`).
         self._kernel_matrices = tuple(np.ascontiguousarray(M) for M in (
             self.Ks, self.Kr, self.Ki, self.Phi, self.Gamma, self.L, self.H))
@@ -855,7 +815,6 @@ class LQController:
         xhat[..., :6] = y0
         self._xhat = xhat
         self._xi = np.zeros(y0.shape[:-1] + (4,))
-        self._slot = np.zeros(y0.shape[:-1] + (self.Gamma.shape[1],))
         self.last_unsaturated = None
 
     def step(self, y, r) -> np.ndarray:
@@ -884,40 +843,44 @@ class LQController:
         return sticks
 
     def _step_numpy(self, xhat, xi, y, r) -> np.ndarray:
-        """`step` on numpy arrays (without numba): the same equations, vectorised."""
+        """`step` on numpy arrays (without numba): the equations above product by product,
+        the rotations with one cos and sin of the yaw."""
         # Yaw: measurement continuous with the estimate, reference within +-pi of it.
-        psi = xhat[..., 5] + wrap_angle(y[..., 5] - xhat[..., 5])
-        psi_r = psi + wrap_angle(r[..., 3] - psi)
-        e = r - y.take(self._ref_rows, -1)              # integrated errors, earth frame
-        e[..., 3] = psi_r - psi
-
-        # w: [x_hat, r, x_i, y, u_obs slot] in the order `_w_order` (xy pairs first).
-        w = np.concatenate((xhat, r, xi, y, self._slot), axis=-1).take(self._w_order, -1)
-        w[..., self._w_psi_r], w[..., self._w_psi] = psi_r, psi
+        yc, rc = y.copy(), np.array(r)
+        yc[..., 5] = xhat[..., 5] + wrap_angle(y[..., 5] - xhat[..., 5])
+        rc[..., 3] = yc[..., 5] + wrap_angle(r[..., 3] - yc[..., 5])
         if self.yaw_scheduling:
-            # Heading frame: the four xy pairs rotated by C_z(psi) (eq. 11.72) at once.
-            c, s = np.cos(psi), np.sin(psi)
-            w[..., :8:2], w[..., 1:8:2] = _plane(w[..., :8:2], w[..., 1:8:2], c[..., None],
-                                                 s[..., None])
-        # u = -Ks z_hat - Kr r - Ki x_i in the heading frame (one stacked gain, zero on the
-        # other columns of w: a non-finite y also makes u non-finite, 0 * nan = nan).
-        u = _rowwise(self._K_w, w)
-        if not np.isfinite(u).all():
+            # Heading frame: x_hat, y, r, x_i rotated by C_z(psi) (eq. 11.72).
+            c, s = np.cos(yc[..., 5]), np.sin(yc[..., 5])
+            z, yr, rr, xir = (_turn_xy(v, c, s) for v in (xhat, yc, rc, xi))
+        else:
+            z, yr, rr, xir = xhat, yc, rc, xi
+        u = -(_rowwise(self.Ks, z) + _rowwise(self.Kr, rr) + _rowwise(self.Ki, xir))
+        sticks = u.copy()
+        sticks[..., 2] = self.stick_from_force(u[..., 2])
+        sticks = np.minimum(np.maximum(sticks, -self.limit), self.limit)
+        # Observer with what the plant got: saturated sticks, collective back to force.
+        u_obs = sticks.copy()
+        u_obs[..., 2] = self.force_from_stick(sticks[..., 2])
+        znext = (_rowwise(self.Phi, z) + _rowwise(self.Gamma, u_obs)
+                 + _rowwise(self.L, yr - _rowwise(self.H, z)))
+        xi_next = xi + self.T * (rc - yc.take(self._ref_rows, -1))  # forward Euler, earth
+        # znext depends on every entry of y and (through u or x_i) of r.
+        if not (np.isfinite(znext).all() and np.isfinite(xi_next).all()):
             _check_finite_inputs(y, r, LQControllerError)
-        # Collective to stick, S_col = S_hover - F_z / slope, then the limits; the observer
-        # gets what the plant got, F_z = -slope (S_col_sat - S_hover), written into w.
-        sticks = np.minimum(np.maximum(u / self._u_scale + self._u_offset, -self.limit),
-                            self.limit)
-        np.multiply(sticks - self._u_offset, self._u_scale, out=w[..., self._w_u])
-        # Observer Phi z_hat + Gamma u_obs + L (y - H z_hat) in the heading frame, then back.
-        innovation = w.take(self._w_y, -1) - _rowwise(self._H_w, w)
-        znext = _rowwise(self._PG_w, w) + _rowwise(self.L, innovation)
         if self.yaw_scheduling:
-            znext[..., 1], znext[..., 0] = _plane(znext[..., 1], znext[..., 0], c, s)
-        self._xhat = znext
-        self._xi = xi + self.T * e                      # forward Euler, earth frame
-        self.last_unsaturated = u
+            znext = _turn_xy(znext, c, -s)                 # back: C_z(-psi)
+        self._xhat, self._xi, self.last_unsaturated = znext, xi_next, u
         return sticks
+
+
+def _turn_xy(v: np.ndarray, c, s) -> np.ndarray:
+    """`rotate_xy` of `v` with ``c, s = cos psi, sin psi`` given (its operations exactly)."""
+    out = v.copy()
+    a, b = v[..., 0], v[..., 1]
+    out[..., 0] = c * a + s * b
+    out[..., 1] = -s * a + c * b
+    return out
 
 
 def _wrap(a: float) -> float:

@@ -1,5 +1,5 @@
 """The LQ runtime step (`controllers.LQController.step`): compiled and numpy paths against a
-frozen copy of the term-by-term implementation, batch independence, bad input."""
+frozen copy of the first implementation, batch independence, bad input."""
 
 import numpy as np
 import pytest
@@ -79,9 +79,9 @@ def path(request, monkeypatch):
 @pytest.mark.parametrize("scheduling", [True, False])
 def test_step_equals_the_term_by_term_reference(path, scheduling):
     """Against the frozen reference fed the same signals from the same state at each
-    sample: sticks, unsaturated command, estimate and integrators within 1e-12 (relative
-    to 1 + |value|; measured up to 6e-13 on the numpy path, whose products are stacked,
-    and ~1e-14 on the compiled path), including samples with saturated sticks."""
+    sample: sticks, unsaturated command, estimate and integrators bit for bit on the numpy
+    path, within 1e-12 (relative to 1 + |value|) on the compiled one, whose sums and cos,
+    sin round differently; saturated samples included."""
     y, r = signals()
     ctrl = C.LQController(P, DESIGN, yaw_scheduling=scheduling)
     ctrl.reset(y[0])
@@ -92,7 +92,10 @@ def test_step_equals_the_term_by_term_reference(path, scheduling):
         sticks = ctrl.step(yk, rk)
         for got, want in ((sticks, ref_sticks), (ctrl.last_unsaturated, ref_u),
                           (ctrl.observer_state, ref_xhat), (ctrl.integrators, ref_xi)):
-            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+            if path == "numpy":
+                assert np.array_equal(got, want)
+            else:
+                np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
         saturated += int(np.sum(np.abs(ref_sticks) == ctrl.limit))
         xhat, xi = ctrl.observer_state, ctrl.integrators      # continue from the same state
     assert saturated > 10                                     # the limits were exercised
