@@ -34,6 +34,9 @@ def main() -> None:
     parser.add_argument("log", nargs="?", default=str(LOG))
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
+    if not Path(args.log).exists():
+        print(f"blackbox: skipped, no log at {args.log} (pass a .BBL/.BFL path)")
+        return
     t_decode, raw = best(lambda: blackbox.decode(args.log), args.repeats)
     t_frame, flight = best(lambda: blackbox.to_frame(*raw), args.repeats)
     t_fit, (table, _) = best(lambda: sysid.identify_axes(
@@ -44,6 +47,10 @@ def main() -> None:
           f"2 orders x 7 delays {t_fit:.2f} s (best of {args.repeats})")
     print(table[["axis", "order", "fit_percent", "delay", "natural_frequency",
                  "damping"]].round(3).to_string(index=False))
+    total = t_decode + t_frame + t_fit
+    print(f"blackbox: decode + resample + identify a {flight.raw_duration:.1f}-s flight in "
+          f"{total:.2f} s, {flight.raw_duration / total:.0f}x faster than the flight itself "
+          f"(identification {t_fit / total:.0%} of it)")
 
 
 if __name__ == "__main__":
