@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadmodel.parameters import finite_number
+
 
 class MetricsError(ValueError):
     """Signals a metric cannot be computed from: NaN, unsorted time, no step, empty window."""
@@ -63,13 +65,7 @@ def _series(t, y, name: str = "y") -> tuple[np.ndarray, np.ndarray]:
 
 
 def _number(value, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise MetricsError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise MetricsError(f"{name} must be finite, got {value!r}")
-    return v
+    return finite_number(value, name, MetricsError)
 
 
 def _window(t: np.ndarray, t_start, t_end) -> np.ndarray:

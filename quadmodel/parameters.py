@@ -27,6 +27,25 @@ def check_finite_numbers(obj, error: type[ValueError], label: str) -> None:
             raise error(f"{label} {f.name!r} must be finite, got {value!r}")
 
 
+def finite_number(value, name: str, error: type[ValueError], *, positive: bool = False,
+                  nonnegative: bool = False) -> float:
+    """`value` as a float, or `error` naming `name` if it is not a finite number (booleans
+    are not numbers here), or not > 0 / >= 0 when `positive` / `nonnegative`."""
+    if isinstance(value, bool):
+        raise error(f"{name} must be a number, got {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise error(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise error(f"{name} must be finite, got {value!r}")
+    if positive and not v > 0:
+        raise error(f"{name} must be > 0, got {value!r}")
+    if nonnegative and v < 0:
+        raise error(f"{name} must be >= 0, got {value!r}")
+    return v
+
+
 def _p(default: float, unit: str, source: str, *, positive: bool = False,
        nonnegative: bool = False) -> Any:
     return field(default=default, metadata={"unit": unit, "source": source, "positive": positive,

@@ -53,6 +53,7 @@ import numpy as np
 import pandas as pd
 
 from quadmodel.controllers import wrap_angle
+from quadmodel.parameters import finite_number
 
 #: App. A.4.2: the territory is 2 x 2 m and the platform moves at up to ~0.3 m/s.
 AREA = 2.0
@@ -73,19 +74,7 @@ class PlatformError(ValueError):
 
 
 def _number(value, name: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    if isinstance(value, bool):
-        raise PlatformError(f"{name} must be a number, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise PlatformError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise PlatformError(f"{name} must be finite, got {value!r}")
-    if positive and not v > 0:
-        raise PlatformError(f"{name} must be > 0, got {value!r}")
-    if nonnegative and v < 0:
-        raise PlatformError(f"{name} must be >= 0, got {value!r}")
-    return v
+    return finite_number(value, name, PlatformError, positive=positive, nonnegative=nonnegative)
 
 
 def _frozen(a) -> np.ndarray:
