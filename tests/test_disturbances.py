@@ -278,3 +278,64 @@ def test_dask_local_cluster_equals_local_with_every_effect_on(ctrl):
         remote = simulate(**kw, executor=client, chunk_size=3)
     _same(remote, local)
     np.testing.assert_array_equal(remote.dropout, local.dropout)
+
+
+def _ground_step(load, p=None, x=None):
+    """One sample period of the plant from hover at the hover stick with `load`."""
+    p = p or Parameters().replace(If=0.0)
+    B = 1 if load is None else load.thrust.size
+    plant = disturbances.DisturbedPlant(p, np.arange(B), 0, p.T, 10, False)
+    u = np.tile([0.0, 0.0, forces.hover_stick(p), 0.0], (B, 1))
+    x = np.zeros((B, 15)) if x is None else x
+    out = np.empty((2, B, 15))
+    plant.step(x, u, 0, 0.0, out, ground=load)
+    return out[1]
+
+
+def _load(thrust=1.0, roll=0.0, pitch=0.0, turbulence=1.0):
+    return disturbances.GroundLoad(*(np.atleast_1d(np.asarray(v, dtype=float))
+                                     for v in (thrust, roll, pitch, turbulence)))
+
+
+def test_a_neutral_ground_load_changes_nothing_bit_for_bit():
+    np.testing.assert_array_equal(_ground_step(_load()), _ground_step(None))
+    p = Parameters().replace(dist_sigma_x=0.05, dist_tau_x=0.5)
+    np.testing.assert_array_equal(_ground_step(_load(), p), _ground_step(None, p))
+
+
+def test_ground_thrust_ratio_accelerates_upwards_by_its_extra_thrust():
+    """From hover at the hover stick, T_IGE/T_OGE = k adds (k - 1) m g upwards: after one
+    period (no inflow damping) v3 = -(k - 1) g T exactly (constant force, level)."""
+    p = Parameters().replace(If=0.0)
+    k = 1.2
+    x = _ground_step(_load(thrust=k), p)
+    np.testing.assert_allclose(x[0, 8], -(k - 1) * p.g * p.T, rtol=1e-9)
+    np.testing.assert_allclose(x[0, [6, 7, 9, 10, 11]], 0.0, atol=1e-15)
+
+
+def test_ground_moments_roll_and_pitch_the_way_the_thrust_differs():
+    """k_4 > k_2 (more lift on the -y_b side) rolls positive; k_1 > k_3 pitches so the +x_b
+    side rises (positive theta). The stick offset is a1 tau / (I b0) (GroundLoad)."""
+    p = Parameters().replace(If=0.0)
+    x = _ground_step(_load(roll=0.1, pitch=0.0), p)
+    assert x[0, 9] > 0 and abs(x[0, 10]) < 1e-15
+    x = _ground_step(_load(roll=0.0, pitch=0.1), p)
+    assert x[0, 10] > 0 and abs(x[0, 9]) < 1e-15
+    # The offset is exact in stick units: compare with the same stick added by hand.
+    tau = 0.1 * p.arm_length * p.m * p.g / 4
+    offset = p.a1_phi * tau / (p.inertia_xy * p.b0_phi)
+    plant = disturbances.DisturbedPlant(p, [0], 0, p.T, 10, False)
+    out = np.empty((2, 1, 15))
+    plant.step(np.zeros((1, 15)), np.array([[offset, 0.0, forces.hover_stick(p), 0.0]]), 0,
+               0.0, out)
+    np.testing.assert_allclose(_ground_step(_load(roll=0.1), p)[0], out[1, 0], rtol=1e-12,
+                               atol=1e-15)
+
+
+def test_ground_turbulence_scales_every_disturbance_channel():
+    p = Parameters().replace(dist_sigma_x=0.05, dist_tau_x=0.5, dist_sigma_phi=0.5,
+                             dist_tau_phi=0.5)
+    calm, rough = _ground_step(_load(), p), _ground_step(_load(turbulence=3.0), p)
+    # Velocity and roll-rate derivative respond linearly to the held disturbance.
+    np.testing.assert_allclose(rough[0, 6], 3.0 * calm[0, 6], rtol=1e-9)
+    np.testing.assert_allclose(rough[0, 12], 3.0 * calm[0, 12], rtol=1e-9)

@@ -370,6 +370,30 @@ class Parameters:
                              "the platform, no larger plate)",
                              Range(0.05, 2.0, "a pad wider than the vehicle's skids "
                                    "(>= 5 cm) and inside the 2 x 2 m arena"))
+    skid_drop: float = _p(0.10, "m", "assumption: not printed; the skids' contact points "
+                          "below the rotor plane (the body origin, ch. 2.1.1), about the "
+                          "landing-gear height of a quadrotor of the X-3D-BL's class",
+                          Range(0.0, 0.5, "the skids are at or below the rotor plane (>= 0) "
+                                "and shorter than the 0.8-1 m hover height of ch. 14.4"))
+    inertia_xy: float = _p(7.5e-3, "kg m^2", "assumption: not printed (the identified "
+                           "attitude transfer functions eq. 4.4-4.6 lump the inertia with "
+                           "the onboard rate loop); Bouabdallah's OS4 (EPFL thesis 2007), a "
+                           "quadrotor of similar mass and size, has I_xx = I_yy = 7.5e-3 "
+                           "kg m^2. Only converts the ground effect's roll and pitch moments "
+                           "into stick units",
+                           Range(1e-4, 0.1, "a rigid indoor quadrotor of 0.05-2 kg with "
+                                 "0.05-0.5 m arms (see m, arm_length): m l^2 / 2 spans "
+                                 "about this range"))
+    ge_turbulence: float = _p(1.0, "-", "assumption: near the surface the rotors' wash "
+                              "recirculates and the disturbances grow; no measurement in the "
+                              "report. The disturbance intensities (dist_sigma_*) are scaled "
+                              "by 1 + ge_turbulence (k - 1) / (k_cap - 1), with k the "
+                              "vehicle's mean ground-effect thrust ratio and k_cap its value "
+                              "at the models' cap: 1 doubles them at the lowest height, 0 "
+                              "switches the growth off",
+                              Range(0.0, 10.0, "the recirculation can only add turbulence "
+                                    "(>= 0); above 10 the disturbances at the pad would be "
+                                    "ten times the calibrated hover's"))
 
     def __post_init__(self) -> None:
         check_finite_numbers(self, ParameterError, "parameter")

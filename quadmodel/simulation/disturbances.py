@@ -50,6 +50,8 @@ sample in Python.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from quadmodel.model import nonlinear
@@ -61,7 +63,8 @@ except ImportError:                       # the numpy recursion below is used in
 
 __all__ = ["CHANNELS", "SIGMA_FIELDS", "TAU_FIELDS", "EFFECT_FIELDS", "CHUNK",
            "DisturbanceError", "active", "gauss_markov_coefficients", "gauss_markov",
-           "GaussMarkovStream", "sequence", "delay_of", "dropouts_of", "DisturbedPlant"]
+           "GaussMarkovStream", "sequence", "delay_of", "dropouts_of", "DisturbedPlant",
+           "GroundLoad"]
 
 CHANNELS = ("x", "y", "z", "phi", "theta", "psi")
 SIGMA_FIELDS = tuple(f"dist_sigma_{c}" for c in CHANNELS)
@@ -217,8 +220,11 @@ class DisturbedPlant:
         self.stream = GaussMarkovStream(p, run_ids, seed, T) if coloured else None
         self.u = np.empty((1, B, 4))
         self.f = np.zeros((1, B, 3))
+        self.arm = _per_run(p, "arm_length", B)
+        self.inertia = _per_run(p, "inertia_xy", B)
 
-    def step(self, x: np.ndarray, u: np.ndarray, k: int, t: float, out: np.ndarray) -> None:
+    def step(self, x: np.ndarray, u: np.ndarray, k: int, t: float, out: np.ndarray,
+             ground: "GroundLoad | None" = None) -> None:
         L = self.hist.shape[0]
         if k == 0:
             self.hist[:] = u                    # before the first command: the first command
@@ -230,10 +236,62 @@ class DisturbedPlant:
             self.u[0] = self.hist[(k - self.D) % L, self.rows]
         if self.stream is not None:
             d = self.stream.at(k)
+            if ground is not None:
+                d = d * ground.turbulence[:, None]
             self.f[0] = d[:, :3]
             self.u[0, :, 0] += d[:, 3]
             self.u[0, :, 1] += d[:, 4]
             self.u[0, :, 3] += d[:, 5]
+        elif ground is not None:
+            self.f[0] = 0.0
+        if ground is not None:
+            self._ground_load(x, t, ground)
         nonlinear.rk4_zoh_effects(x, self.u, self.f, self.P, self.E, self.lag, self.h,
                                   self.substeps, t, True, self.battery, out=out)
 
+    def _ground_load(self, x: np.ndarray, t: float, ground: "GroundLoad") -> None:
+        # The extra thrust and moments of the rotors' thrust ratios, held over the period
+        # like the disturbances, from the thrust of the applied (delayed) collective: the
+        # motor lag of a few samples is neglected in the *extra* thrust only.
+        P = self.P
+        S = self.u[0, :, 2]
+        if self.battery:
+            S = S - ((P[9] * t + P[8]) * t + P[7]) * t
+        thrust = ((P[6] * S + P[5]) * S + P[4]) * S + P[3]
+        dT = (ground.thrust - 1.0) * thrust
+        phi, theta, psi = x[:, 3], x[:, 4], x[:, 5]
+        sf, cf, st, ct_ = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
+        sp_, cp = np.sin(psi), np.cos(psi)
+        # Thrust acts along -z_b: its earth components are minus the third row of bC_e.
+        self.f[0, :, 0] -= dT * (sf * sp_ + cf * st * cp)
+        self.f[0, :, 1] -= dT * (-sf * cp + cf * st * sp_)
+        self.f[0, :, 2] -= dT * cf * ct_
+        # tau = factor l F per rotor (F = thrust / 4); a slowly varying torque on the
+        # identified attitude dynamics omega'' = -a1 omega' - a0 omega + b0 S is the stick
+        # offset a1 tau / (I b0) (see GroundLoad).
+        rotor = thrust / 4.0
+        self.u[0, :, 0] += P[10] * ground.roll * self.arm * rotor / (self.inertia * P[12])
+        self.u[0, :, 1] += P[13] * ground.pitch * self.arm * rotor / (self.inertia * P[15])
+
+
+@dataclass(frozen=True)
+class GroundLoad:
+    """What the surface below does to the rotors over one sample period, per run ``(B,)``
+    (`DisturbedPlant.step`'s `ground`): the collective thrust ratio `thrust` (the mean
+    T_IGE/T_OGE of the four rotors, `quadmodel.model.ground_effect.GroundEffect.thrust`),
+    the moment factors `roll` = k_4 - k_2 and `pitch` = k_1 - k_3 (eq. 3.31-3.32 with each
+    rotor's thrust scaled) and the factor `turbulence` on every disturbance channel (the
+    recirculation near the surface, `Parameters.ge_turbulence`).
+
+    The extra collective ``(thrust - 1) T(S)`` acts along the body's -z axis (an earth-frame
+    force through ``eC_b``). The moments ``tau_x = roll l T/4``, ``tau_y = pitch l T/4``
+    [N m] enter the identified attitude dynamics of eq. 4.4-4.6 (which have no explicit
+    inertia) as the stick offset with the same slow effect: with an angular acceleration
+    ``tau / I`` added to the rate's derivative, ``omega'' = -a1 omega' - a0 omega + b0 S``
+    becomes ``... + b0 (S + a1 tau / (I b0))`` for a constant ``tau``
+    (`Parameters.inertia_xy`, an assumption)."""
+
+    thrust: np.ndarray
+    roll: np.ndarray
+    pitch: np.ndarray
+    turbulence: np.ndarray
