@@ -17,6 +17,9 @@ makes that explicit:
   the horizontal tracking error *and* its uncertainty (the platform estimator's covariance,
   e.g. the position block of `estimators.steady_state_gain(model).Pf`) stay inside a
   budget for `DWELL` seconds, and aborts when they grow beyond a wider one.
+* `step_batch` is `step` over B runs at once (`SupervisorBatch`, `BatchCommand`,
+  `start_batch`, `margin_batch`; phases as int8 codes into `PHASES`): the same transitions
+  with numpy masks, tested against `step` run by run.
 * `judge_touchdown` applies the touchdown criteria (`PAD_RADIUS`, `MAX_VERTICAL_SPEED`,
   `MAX_HORIZONTAL_SPEED`, `MAX_TILT`, no floor contact, `TIMEOUT`) to one landing and names
   the failure class (`Failure`).
@@ -25,7 +28,10 @@ makes that explicit:
 
 **Not wired yet:** the simulator (`simulate`) does not call `step` and has no contact
 model that yields the touchdown state `judge_touchdown` needs; this module is the
-supervisor's and the judge's logic alone, tested on scripted observations.
+supervisor's and the judge's logic alone, tested on scripted observations. The batched
+form exists for the Monte Carlo (1000 landings x 6000 samples, about 60 us per
+`step_batch` call at B = 1000); its loop, `landing_campaign`, is being written to call
+`step_batch` once per sample for all runs.
 
 Units: metres, seconds, radians. Heights are of the skids above the pad (positive up);
 ``h_dot`` is its rate (negative while descending).
@@ -49,8 +55,9 @@ __all__ = ["LandingError", "PAD_RADIUS", "MAX_VERTICAL_SPEED", "MAX_HORIZONTAL_S
            "judge_touchdown", "TRACK_HEIGHT", "FINAL_HEIGHT", "HEIGHT_TOLERANCE",
            "ALIGN_GATE", "DESCEND_BUDGET", "ABORT_BUDGET", "SIGMAS", "DWELL",
            "DESCENT_RATE", "FINAL_DESCENT_RATE", "CLIMB_RATE", "TOUCHDOWN_SETTLE", "Phase",
-           "Observation", "SupervisorState", "Command", "start", "margin", "step",
-           "SuccessRate", "success_rate"]
+           "Observation", "SupervisorState", "Command", "start", "principal_sigma",
+           "margin", "step", "PHASES", "SupervisorBatch", "BatchCommand", "start_batch",
+           "margin_batch", "step_batch", "SuccessRate", "success_rate"]
 
 
 class LandingError(QuadmodelError):
@@ -279,11 +286,30 @@ def start(t: float = 0.0, phase: Phase = Phase.TAKE_OFF) -> SupervisorState:
     return SupervisorState(phase, _number(t, "t", nonnegative=True))
 
 
+def principal_sigma(covariance) -> float | np.ndarray:
+    """The standard deviation [m] along the largest principal axis of a horizontal
+    covariance (2, 2) [m^2], or of each of a stack (..., 2, 2): ``sqrt`` of the largest
+    eigenvalue (``numpy.linalg.eigvalsh``, so a stack gives the bits of a loop)."""
+    P = np.asarray(covariance, dtype=float)
+    if P.ndim < 2 or P.shape[-2:] != (2, 2) or not np.all(np.isfinite(P)):
+        raise LandingError(f"covariance must be finite 2 x 2 matrices [m^2] (shape (..., 2,"
+                           f" 2)), got shape {P.shape}")
+    sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(P)[..., -1], 0.0))
+    return float(sigma) if sigma.ndim == 0 else sigma
+
+
+def _margin(error: np.ndarray, sigma) -> tuple[np.ndarray, np.ndarray]:
+    # |e| and the margin in one arithmetic for `step` and `step_batch`: numpy's hypot
+    # differs from math.hypot in the last bit for about 0.6 % of errors, which would make
+    # the two forms disagree on a sample exactly at a threshold.
+    e = np.hypot(error[..., 0], error[..., 1])
+    return e, e + SIGMAS * sigma
+
+
 def margin(obs: Observation) -> float:
     """``|e| + SIGMAS sigma`` [m]: the tracking error plus `SIGMAS` standard deviations of
-    its largest principal axis (``sqrt`` of the covariance's largest eigenvalue)."""
-    sigma = math.sqrt(max(float(np.linalg.eigvalsh(obs.covariance)[-1]), 0.0))
-    return math.hypot(*obs.error) + SIGMAS * sigma
+    its largest principal axis (`principal_sigma` of the covariance)."""
+    return float(_margin(obs.error, principal_sigma(obs.covariance))[1])
 
 
 _COMMANDS = {
@@ -322,7 +348,7 @@ def step(state: SupervisorState, obs: Observation) -> tuple[SupervisorState, Com
     if t < state.since:
         raise LandingError(f"observation time {t} s is before the phase began "
                            f"({state.since} s); feed observations in time order")
-    e, m = math.hypot(*obs.error), margin(obs)
+    e, m = (float(v) for v in _margin(obs.error, principal_sigma(obs.covariance)))
     at_track_height = obs.h >= TRACK_HEIGHT - HEIGHT_TOLERANCE
     new = state
     if p is Phase.TAKE_OFF and at_track_height:
@@ -354,6 +380,184 @@ def step(state: SupervisorState, obs: Observation) -> tuple[SupervisorState, Com
     elif p is Phase.ABORT and at_track_height:
         new = _enter(state, Phase.TRACK, t)
     return new, _COMMANDS[new.phase]
+
+
+# ---- The batched supervisor (the Monte Carlo) --------------------------------------------
+# `step` over B runs at once with numpy masks: the same transitions, comparisons and dwell
+# logic, for a campaign that steps 1000 landings 6000 times.
+
+#: The phases in code order: a batch stores phase ``PHASES[code]`` as the int8 `code`.
+PHASES = tuple(Phase)
+_TO, _TR, _AL, _DE, _FI, _TD, _MO, _AB = (PHASES.index(p) for p in (
+    Phase.TAKE_OFF, Phase.TRACK, Phase.ALIGN, Phase.DESCEND, Phase.FINAL_DESCENT,
+    Phase.TOUCHDOWN, Phase.MOTORS_OFF, Phase.ABORT))
+_CODES = np.arange(len(PHASES), dtype=np.int8)
+_TABLE = {f: np.array([getattr(_COMMANDS[p], f) for p in PHASES])
+          for f in ("h_ref", "rate", "track", "motors")}
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class SupervisorBatch:
+    """`SupervisorState` of B runs as read-only (B,) arrays: `phase` (int8 codes into
+    `PHASES`), `since` [s], `dwell_from` [s] (NaN where `SupervisorState.dwell_from` is
+    None) and `aborts` (int64). Checked and copied when made; `run(i)` is run i's state."""
+
+    phase: np.ndarray
+    since: np.ndarray
+    dwell_from: np.ndarray
+    aborts: np.ndarray
+
+    def __post_init__(self):
+        arrays = {}
+        for name, dtype in (("phase", np.int8), ("since", float), ("dwell_from", float),
+                            ("aborts", np.int64)):
+            a = np.array(getattr(self, name))
+            if a.ndim != 1 or a.size == 0:
+                raise LandingError(f"{name} must be a non-empty (B,) array, got shape {a.shape}")
+            if name in ("phase", "aborts") and a.dtype.kind not in "iu":
+                raise LandingError(f"{name} must hold whole numbers, got dtype {a.dtype}")
+            arrays[name] = _frozen(a.astype(dtype))
+        if len({a.shape for a in arrays.values()}) != 1:
+            raise LandingError("phase, since, dwell_from and aborts must have one shape (B,), "
+                               f"got {[a.shape for a in arrays.values()]}")
+        if not np.all((arrays["phase"] >= 0) & (arrays["phase"] < len(PHASES))):
+            raise LandingError(f"phase codes must be 0 .. {len(PHASES) - 1} (PHASES)")
+        if not np.all(np.isfinite(arrays["since"])) or np.any(np.isinf(arrays["dwell_from"])):
+            raise LandingError("since must be finite, dwell_from finite or NaN (not dwelling)")
+        if np.any(arrays["aborts"] < 0):
+            raise LandingError("aborts must be >= 0")
+        for name, a in arrays.items():
+            object.__setattr__(self, name, a)
+
+    def __len__(self) -> int:
+        return self.phase.shape[0]
+
+    def run(self, i: int) -> SupervisorState:
+        d = float(self.dwell_from[i])
+        return SupervisorState(PHASES[self.phase[i]], float(self.since[i]),
+                               None if math.isnan(d) else d, int(self.aborts[i]))
+
+
+def _batch(phase, since, dwell_from, aborts) -> SupervisorBatch:
+    # step_batch's own results need no checking: skip __post_init__ in the hot loop.
+    b = object.__new__(SupervisorBatch)
+    for name, a in (("phase", phase), ("since", since), ("dwell_from", dwell_from),
+                    ("aborts", aborts)):
+        object.__setattr__(b, name, _frozen(a))
+    return b
+
+
+@dataclass(frozen=True, eq=False)
+class BatchCommand:
+    """`Command` of B runs as read-only (B,) arrays: `h_ref` [m], `rate` [m/s], `track`
+    and `motors` (bool)."""
+
+    h_ref: np.ndarray
+    rate: np.ndarray
+    track: np.ndarray
+    motors: np.ndarray
+
+
+def start_batch(B: int, t: float = 0.0, phase=Phase.TAKE_OFF) -> SupervisorBatch:
+    """B supervisors at the landing command, time `t` [s], as `start`: all in `phase`
+    (take-off or track), or each in its own given a (B,) array of `PHASES` codes."""
+    if isinstance(B, bool) or not isinstance(B, (int, np.integer)) or B < 1:
+        raise LandingError(f"B (the number of runs) must be a whole number >= 1, got {B!r}")
+    t = _number(t, "t", nonnegative=True)
+    if isinstance(phase, Phase):
+        codes = np.full(B, PHASES.index(start(t, phase).phase), dtype=np.int8)
+    else:
+        codes = np.array(phase)
+        if codes.shape != (B,) or codes.dtype.kind not in "iu" or not np.all(
+                (codes == _TO) | (codes == _TR)):
+            raise LandingError(f"phase must be Phase.TAKE_OFF, Phase.TRACK or ({B},) codes "
+                               f"{_TO} (take-off) or {_TR} (track), got {phase!r}")
+    return SupervisorBatch(codes, np.full(B, t), np.full(B, np.nan), np.zeros(B, np.int64))
+
+
+def _batch_inputs(B: int, error, sigma, h=None):
+    error = np.asarray(error, dtype=float)
+    sigma = np.asarray(sigma, dtype=float)
+    if error.shape != (B, 2):
+        raise LandingError(f"error must have shape ({B}, 2) (one row per run), got "
+                           f"{error.shape}")
+    if sigma.shape not in ((), (B,)):
+        raise LandingError(f"sigma must be a number or have shape ({B},), got {sigma.shape}")
+    e, m = _margin(error, sigma)
+    if h is not None:
+        h = np.asarray(h, dtype=float)
+        if h.shape != (B,):
+            raise LandingError(f"h must have shape ({B},) (one per run), got {h.shape}")
+    # One check for error and sigma: the margin is finite only if both are.
+    if not (np.isfinite(m).all() and (h is None or np.isfinite(h).all())):
+        for name, a in (("error", error), ("sigma", sigma), ("h", h)):
+            if a is not None and not np.isfinite(a).all():
+                runs = np.flatnonzero(~np.isfinite(a.reshape(-1, a.size // B or 1)).all(1))
+                raise LandingError(f"{name} must be finite, got NaN or inf (run(s) "
+                                   f"{runs[:5].tolist()})")
+    if not sigma.min() >= 0:
+        raise LandingError("sigma must be >= 0: the largest principal standard deviation "
+                           "of the covariance (principal_sigma)")
+    return e, m, h
+
+
+def margin_batch(error, sigma) -> np.ndarray:
+    """`margin` of B runs: ``|e| + SIGMAS sigma`` [m] from the errors (B, 2) [m] and the
+    largest principal standard deviations `sigma` (B,) or one for all [m]."""
+    error = np.asarray(error, dtype=float)
+    if error.ndim != 2 or error.shape[0] == 0:
+        raise LandingError(f"error must have shape (B, 2), got {error.shape}")
+    return _frozen(_batch_inputs(error.shape[0], error, sigma)[1])
+
+
+def step_batch(state: SupervisorBatch, t: float, error, sigma, h, contact
+               ) -> tuple[SupervisorBatch, BatchCommand]:
+    """`step` of B runs at the common time `t` [s]: the next states and their commands.
+
+    `error` (B, 2) [m] is the horizontal tracking error, `sigma` (B,) or one number [m]
+    its largest principal standard deviation (`principal_sigma` of the covariance: what
+    `margin` counts), `h` (B,) [m] the skids' height, `contact` (B,) bool. Same
+    transitions as `step`, each run at most one per call; pure (no argument changed)."""
+    if not isinstance(state, SupervisorBatch):
+        raise LandingError(f"state must be a SupervisorBatch (from start_batch()), got "
+                           f"{type(state).__name__}")
+    t = _number(t, "t", nonnegative=True)
+    if t < state.since.max():
+        raise LandingError(f"time {t} s is before a run's phase began ({state.since.max()} "
+                           "s); feed observations in time order")
+    B = len(state)
+    e, m, h = _batch_inputs(B, error, sigma, h)
+    contact = np.asarray(contact)
+    if contact.shape != (B,) or contact.dtype != bool:
+        raise LandingError(f"contact must be a ({B},) bool array, got shape {contact.shape} "
+                           f"dtype {contact.dtype}")
+    p, since, dwell = state.phase, state.since, state.dwell_from
+    is_ = p == _CODES[:, None]                              # (8, B): row k is "in phase k"
+    gate, inside = e <= ALIGN_GATE, m <= DESCEND_BUDGET
+    at_track = h >= TRACK_HEIGHT - HEIGHT_TOLERANCE
+    aligned = is_[_AL] & gate
+    aborting = (is_[_DE] | is_[_FI]) & (m > ABORT_BUDGET)
+    nxt = p.copy()
+    # The masks follow step's elif chain; they are disjoint but for the abort, assigned
+    # last because it outranks descend -> final descent and final descent -> touchdown.
+    nxt[((is_[_TO] | is_[_AB]) & at_track) | (is_[_AL] & ~gate)] = _TR
+    nxt[is_[_TR] & gate] = _AL
+    nxt[aligned & inside & (t - dwell >= DWELL)] = _DE      # NaN (not dwelling) is False
+    nxt[(is_[_DE] & (h <= FINAL_HEIGHT + HEIGHT_TOLERANCE)) | (is_[_TD] & ~contact)] = _FI
+    nxt[is_[_FI] & contact] = _TD
+    nxt[is_[_TD] & contact & (t - since >= TOUCHDOWN_SETTLE)] = _MO
+    nxt[aborting] = _AB
+    entered = nxt != p                                      # no transition is to itself
+    dwell = np.where(entered | (aligned & ~inside), np.nan, dwell)
+    # The dwell begins when the margin comes inside, also on the sample entering align.
+    dwell[((aligned & np.isnan(state.dwell_from)) | (is_[_TR] & gate)) & inside] = t
+    new = _batch(nxt, np.where(entered, t, since), dwell, state.aborts + aborting)
+    return new, BatchCommand(*(_frozen(v.take(nxt)) for v in _TABLE.values()))
 
 
 # ---- Success rate (issue 12, section 5) --------------------------------------------------
