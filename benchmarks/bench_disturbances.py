@@ -3,9 +3,11 @@
 use it, RK4 substeps 10) on the idealised
 plant and with every effect on (coloured disturbances on all six channels, a 3-sample delay,
 the motor lag, linear and quadratic drag, Vicon dropouts), in this process, timed in the same
-run; prints the disturbed/idealised ratio. The disturbed batch is flown once more as two
-chunks on a two-thread ``concurrent.futures`` executor (the compiled loops release the GIL;
-the numbers must be the local path's, checked).
+run; prints the disturbed/idealised ratio. The local path splits each sample's compiled
+RK4 and LQ step over `quadmodel.model.threads.threads()` threads; the disturbed batch is
+flown once more on one thread (``threads.THREADS = 1``, as ``QUADMODEL_THREADS=1``) and
+as two chunks on a two-thread ``concurrent.futures`` executor (the compiled loops release
+the GIL). The numbers of both must be the local path's (checked).
 
     python benchmarks/bench_disturbances.py [--seconds 60] [--runs 1000]
 
@@ -23,6 +25,7 @@ import numpy as np
 
 from quadmodel.control import lq
 from quadmodel.control.lq_controller import LQController
+from quadmodel.model import threads
 from quadmodel.model.parameters import VICON_PRECISION_VARIANCE, Parameters
 from quadmodel.simulation.simulate import simulate
 
@@ -60,6 +63,15 @@ def main() -> None:
         print(f"{name}: {B} x {args.seconds:g} s in {walls[name]:.1f} s wall, "
               f"{B * args.seconds / walls[name]:,.0f} sim-s/s; final |r| median "
               f"{np.median(err) * 1e3:.2f} mm")
+    threads.THREADS = 1
+    start = time.perf_counter()
+    serial = simulate(ctrl, refs, args.seconds, params=disturbed, **kw)
+    wall_one = time.perf_counter() - start
+    threads.THREADS = None
+    same_one = all(np.array_equal(getattr(serial, n), getattr(results["every effect on"], n))
+                   for n in "xyur")
+    print(f"every effect on, one thread (QUADMODEL_THREADS=1): {wall_one:.1f} s wall; "
+          f"identical to local: {same_one}")
     with ThreadPoolExecutor(2) as pool:
         start = time.perf_counter()
         threaded = simulate(ctrl, refs, args.seconds, params=disturbed, executor=pool, **kw)
@@ -70,8 +82,10 @@ def main() -> None:
           f"wall; identical to local: {same}")
     ratio = walls["every effect on"] / walls["idealised"]
     print(f"disturbed plant {B} LQ runs x {args.seconds:g} s: {walls['every effect on']:.1f} s "
-          f"local, {ratio:.2f} x the idealised plant ({walls['idealised']:.1f} s) in the same "
-          f"run; {wall_threads:.1f} s on 2 threads (identical: {same})")
+          f"local on {threads.threads()} threads, {ratio:.2f} x the idealised plant "
+          f"({walls['idealised']:.1f} s) in the same run; {wall_one / walls['every effect on']:.2f}"
+          f" x faster than one thread ({wall_one:.1f} s); {wall_threads:.1f} s on a 2-thread "
+          f"executor (identical: {same and same_one})")
 
 
 if __name__ == "__main__":

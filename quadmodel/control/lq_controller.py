@@ -17,6 +17,7 @@ from quadmodel.control.signals import check_finite_inputs, signal_array, step_in
 from quadmodel.control import lq
 from quadmodel.model import forces, linear
 from quadmodel.model.parameters import Parameters
+from quadmodel.model.threads import split_rows
 
 try:
     import numba
@@ -197,13 +198,15 @@ class LQController:
         flat = (-1,)
         u, sticks = np.empty((2,) + batch + (k,))
         xhat_next, xi_next = np.empty(batch + (n,)), np.empty(batch + (4,))
-        finite = _lq_step_compiled(
+        # Split over threads for a large batch (`quadmodel.model.threads`): same bits.
+        finite = all(split_rows(
+            _lq_step_compiled, xhat.size // n,
             np.ascontiguousarray(xhat).reshape(flat + (n,)),
             np.ascontiguousarray(xi).reshape(flat + (4,)),
             np.ascontiguousarray(y).reshape(flat + (6,)),
             np.ascontiguousarray(r).reshape(flat + (4,)), self._kernel_matrices,
             self._kernel_constants, u.reshape(flat + (k,)), sticks.reshape(flat + (k,)),
-            xhat_next.reshape(flat + (n,)), xi_next.reshape(flat + (4,)))
+            xhat_next.reshape(flat + (n,)), xi_next.reshape(flat + (4,))))
         if not finite:
             check_finite_inputs(y, r, LQControllerError)
         self._xhat, self._xi, self.last_unsaturated = xhat_next, xi_next, u
@@ -241,24 +244,26 @@ class LQController:
         return sticks
 
 
-def _lq_step_kernel(xhat, xi, y, r, matrices, constants, u, sticks, xhat_next, xi_next):
+def _lq_step_kernel(xhat, xi, y, r, matrices, constants, u, sticks, xhat_next, xi_next,
+                    lo, hi):
     """`LQController.step` for ``B`` vehicles, one at a time (compiled with numba).
 
     Inputs ``(B, .)`` C-contiguous: estimate, integrators, measurement, reference;
     `matrices` ``(Ks, Kr, Ki, Phi, Gamma, L, H)``, `constants` ``[T, limit, S_hover, slope,
     yaw_scheduling]``. Fills `u` (unsaturated), `sticks`, `xhat_next`, `xi_next`; returns
-    False, leaving the outputs undefined, if any input is non-finite. Per vehicle the
+    False, leaving the outputs undefined, if any input is non-finite. Vehicles ``lo..hi-1``
+    only (threads run disjoint ranges of one batch). Per vehicle the
     operations are those of `LQController._step_numpy` with each matrix-vector product a
     sum over the columns in order, so a vehicle's numbers do not depend on its batch.
     """
     Ks, Kr, Ki, Phi, Gamma, L, H = matrices
     T, limit, s_hover, slope = constants[0], constants[1], constants[2], constants[3]
     schedule = constants[4] != 0.0
-    B, n = xhat.shape
+    n = xhat.shape[1]
     k, m, nr = Gamma.shape[1], H.shape[0], r.shape[1]
     z, zn, uo = np.empty(n), np.empty(n), np.empty(k)
     rr, xr, yr, innov = np.empty(nr), np.empty(nr), np.empty(m), np.empty(m)
-    for b in range(B):
+    for b in range(lo, hi):
         for j in range(m):
             if not np.isfinite(y[b, j]):
                 return False

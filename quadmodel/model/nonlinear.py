@@ -17,6 +17,11 @@ without it the same RK4 runs on `rhs`, the reference the tests hold the compiled
 `quadmodel.simulation.disturbances` (external earth-frame forces, horizontal drag, a
 first-order motor lag on the collective): a separate compiled loop, so the idealised
 plant's `rk4_zoh` is untouched by them (same machine code, same numbers).
+
+Threads: the compiled loops release the GIL, so `rk4_zoh` and `rk4_zoh_effects` split a
+large batch into row ranges over a few threads (`quadmodel.model.threads`;
+``QUADMODEL_THREADS=1`` for one). Each run's numbers depend on that run only, so they are
+the same bits for any thread count.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import numpy as np
 from quadmodel.errors import QuadmodelError
 from quadmodel.model import forces
 from quadmodel.model.parameters import Parameters
+from quadmodel.model.threads import split_rows
 
 try:
     import numba
@@ -210,7 +216,7 @@ def rk4_zoh(x: np.ndarray, u: np.ndarray, P: np.ndarray, h: float, substeps: int
     if out is None:
         out = np.empty((N + 1, B, N_STATES))
     if _rk4_zoh_compiled is not None:
-        _rk4_zoh_compiled(x, u, P, h, substeps, t0, stick, battery, out)
+        split_rows(_rk4_zoh_compiled, B, x, u, P, h, substeps, t0, stick, battery, out)
     else:
         _rk4_zoh_numpy(x, u, P, h, substeps, t0, stick, battery, out)
     return out
@@ -243,17 +249,17 @@ def _rk4_zoh_numpy(x, u, P, h, substeps, t0, stick, battery, out) -> None:
         out[k + 1] = x
 
 
-def _rk4_zoh_kernel(x, u, P, h, substeps, t0, stick, battery, out):
+def _rk4_zoh_kernel(x, u, P, h, substeps, t0, stick, battery, out, lo, hi):
     # One run at a time, all 15 states in local variables: the trigonometric functions are
     # evaluated once per RK4 stage and nothing is allocated per step. The expressions are
     # `rhs` term by term, in the same order, so the rounding is that of the numpy path. Each
-    # run's numbers depend on that run only, whatever the batch (runs never mix).
+    # run's numbers depend on that run only, whatever the batch (runs never mix). Rows
+    # lo..hi-1 only: threads run disjoint ranges of one batch.
     N = u.shape[0]
-    B = x.shape[0]
     k = np.empty((4, 15))
     s = np.empty(15)
     xs = np.empty(15)
-    for b in range(B):
+    for b in range(lo, hi):
         g = P[0, b]
         m = P[1, b]
         If = P[2, b]
@@ -367,7 +373,8 @@ def rk4_zoh_effects(x: np.ndarray, u: np.ndarray, f: np.ndarray, P: np.ndarray,
     if out is None:
         out = np.empty((N + 1, B, N_STATES))
     if _rk4_effects_compiled is not None:
-        _rk4_effects_compiled(x, u, f, P, E, lag, h, substeps, t0, stick, battery, out)
+        split_rows(_rk4_effects_compiled, B, x, u, f, P, E, lag, h, substeps, t0, stick,
+                   battery, out)
     else:
         _rk4_effects_numpy(x, u, f, P, E, lag, h, substeps, t0, stick, battery, out)
     return out
@@ -471,18 +478,18 @@ def _rk4_update(s, a, k1, k2, k3, k4):
             s[14] + a * (k1[14] + 2 * k2[14] + 2 * k3[14] + k4[14]))
 
 
-def _rk4_effects_kernel(x, u, f, P, E, lag, h, substeps, t0, stick, battery, out):
+def _rk4_effects_kernel(x, u, f, P, E, lag, h, substeps, t0, stick, battery, out, lo, hi):
     # `_rk4_zoh_kernel` plus the terms of `rhs`'s `force` and drag and the lagged collective,
     # in `_rk4_effects_numpy`'s order (so both give the same rounding). The state and the
     # stages are tuples (registers, not memory); the lag's exp factors depend only on
     # (substep, stage, tau), so they are computed once per distinct tau, not per step.
+    # Rows lo..hi-1 only (see `_rk4_zoh_kernel`).
     N = u.shape[0]
-    B = x.shape[0]
     cs = np.array([0.0, 0.5, 0.5, 1.0])
     decay = np.ones((substeps, 4))
     decay_end = 1.0
     decay_of = 0.0                        # the inv_tau `decay` holds (0: none yet)
-    for b in range(B):
+    for b in range(lo, hi):
         c = (P[0, b], P[1, b], P[2, b], P[3, b], P[4, b], P[5, b], P[6, b], P[7, b], P[8, b],
              P[9, b], P[10, b], P[11, b], P[12, b], P[13, b], P[14, b], P[15, b], P[16, b],
              P[17, b], P[18, b], E[0, b], E[1, b])
