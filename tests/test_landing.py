@@ -476,7 +476,8 @@ def nan_at(name, i=1):
     (with_("error", np.zeros((2, 2))), "(3, 2)"), (with_("sigma", np.zeros(2)), "sigma"),
     (with_("sigma", np.array([0.0, -0.1, 0.0])), "sigma must be >= 0"),
     (with_("h", np.ones((3, 1))), "h must have shape"), (nan_at("error", 3), "run(s) [1]"),
-    (nan_at("sigma"), "sigma must be finite"), (with_("sigma", np.inf), "sigma must be"),
+    (nan_at("sigma"), "sigma must be finite, got NaN or inf (run(s) [1])"),
+    (with_("sigma", np.inf), "sigma must be finite, got NaN or inf"),
     (nan_at("h", 2), "h must be finite, got NaN or inf (run(s) [2]"),
     (with_("contact", np.zeros(3)), "bool"), (with_("contact", np.zeros(2, bool)), "(3,)"),
 ])
@@ -498,6 +499,7 @@ def test_step_batch_refuses_bad_input(kw, words):
     lambda: L.SupervisorBatch([0, 1], [0, np.nan], [np.nan] * 2, [0, 0]),
     lambda: L.SupervisorBatch([0, 1], [0, 0], [np.nan] * 2, [0, -1]),
     lambda: L.SupervisorBatch([], [], [], []),
+    lambda: L.SupervisorBatch([0, 1], ["0", "1"], [np.nan] * 2, [0, 0]),
     lambda: L.margin_batch(np.zeros(2), 0.0), lambda: L.margin_batch(np.zeros((2, 2)), -1.0),
     lambda: L.principal_sigma(np.zeros((2, 3))), lambda: L.principal_sigma(np.full((2, 2), np.inf)),
 ])

@@ -335,8 +335,8 @@ def step(state: SupervisorState, obs: Observation) -> tuple[SupervisorState, Com
     Transitions: take-off -> track at `TRACK_HEIGHT` (within `HEIGHT_TOLERANCE`);
     track -> align when ``|e| <= ALIGN_GATE``; align -> track when it leaves the gate;
     align -> descend when the `margin` has stayed ``<= DESCEND_BUDGET`` for `DWELL`;
-    descend -> final descent at `FINAL_HEIGHT` (within `HEIGHT_TOLERANCE`); descend or final descent -> abort when the
-    margin exceeds `ABORT_BUDGET`; final descent -> touchdown at contact; touchdown ->
+    descend -> final descent at `FINAL_HEIGHT` (within `HEIGHT_TOLERANCE`); descend or
+    final descent -> abort when the margin exceeds `ABORT_BUDGET`; final descent -> touchdown at contact; touchdown ->
     motors off once contact has held for `TOUCHDOWN_SETTLE` (touchdown -> final descent
     if the skids lift off before); abort -> track back at `TRACK_HEIGHT`. Motors off is
     final."""
@@ -419,8 +419,9 @@ class SupervisorBatch:
             a = np.array(getattr(self, name))
             if a.ndim != 1 or a.size == 0:
                 raise LandingError(f"{name} must be a non-empty (B,) array, got shape {a.shape}")
-            if name in ("phase", "aborts") and a.dtype.kind not in "iu":
-                raise LandingError(f"{name} must hold whole numbers, got dtype {a.dtype}")
+            if a.dtype.kind not in ("iu" if name in ("phase", "aborts") else "iuf"):
+                raise LandingError(f"{name} must hold {'whole ' * (dtype != float)}numbers,"
+                                   f" got dtype {a.dtype}")
             arrays[name] = _frozen(a.astype(dtype))
         if len({a.shape for a in arrays.values()}) != 1:
             raise LandingError("phase, since, dwell_from and aborts must have one shape (B,), "
@@ -497,9 +498,9 @@ def _batch_inputs(B: int, error, sigma, h=None):
     if not (np.isfinite(m).all() and (h is None or np.isfinite(h).all())):
         for name, a in (("error", error), ("sigma", sigma), ("h", h)):
             if a is not None and not np.isfinite(a).all():
-                runs = np.flatnonzero(~np.isfinite(a.reshape(-1, a.size // B or 1)).all(1))
-                raise LandingError(f"{name} must be finite, got NaN or inf (run(s) "
-                                   f"{runs[:5].tolist()})")
+                runs = np.flatnonzero(~np.isfinite(a.reshape(B, -1)).all(1)) if a.ndim else []
+                raise LandingError(f"{name} must be finite, got NaN or inf" + (
+                    f" (run(s) {runs[:5].tolist()})" if len(runs) else ""))
     if not sigma.min() >= 0:
         raise LandingError("sigma must be >= 0: the largest principal standard deviation "
                            "of the covariance (principal_sigma)")
