@@ -1,4 +1,4 @@
-"""Command line: ``python -m quadmodel {scorecard,export,report} ...``."""
+"""Command line: ``python -m quadmodel {scorecard,export,identify,land,report} ...``."""
 
 from __future__ import annotations
 
@@ -180,6 +180,95 @@ def _positive_seconds(text: str) -> int:
     return value
 
 
+def _whole(name: str, lo: int, hi: int, example: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{name} takes a whole number from {lo} to "
+                                             f"{hi}, got {text!r}; e.g. {name} {example}")
+        return value
+    return parse
+
+
+def _speed(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"--speed takes the platform speed in (0, 1] m/s "
+                                         f"(Test 8 drives 0.3), got {text!r}")
+    return value
+
+
+def _cmd_land(args: argparse.Namespace) -> int:
+    from quadmodel.simulation import landing_campaign as lc
+    from quadmodel.simulation.calibrate import load_calibrated
+
+    if args.one and (args.workers or args.scheduler):
+        raise lc.LandingCampaignError("--one flies a single landing here; drop --workers "
+                                      "and --scheduler")
+    if args.plot and not args.one:
+        raise lc.LandingCampaignError("--plot draws one landing: add --one")
+    if args.plot:
+        files.check_output(args.plot, "plot file")
+    if args.take_off and args.baseline:
+        raise lc.LandingCampaignError("--baseline is the ch. 15 descent; it has no take-off")
+    setup = lc.LandingSetup(speed=args.speed, controller=args.controller,
+                            supervised=not args.baseline, compensate=not args.no_compensation,
+                            model=args.ground_effect,
+                            task="take-off" if args.take_off else "land")
+    params = (with_overrides(parse_assignments(args.set), base=load_calibrated())
+              if args.set else None)
+    if args.one:
+        result = lc.fly_landings(setup, [0], args.seed, params=params, record=[0])
+        if args.plot:
+            lc.figure_landing(result, 0).savefig(args.plot, dpi=120)
+    else:
+        executor = _executor(args)
+        try:
+            result = lc.run_landings(setup, args.runs, args.seed, params=params,
+                                     executor=executor, progress=not args.json)
+        finally:
+            if executor is not None:
+                executor.shutdown() if hasattr(executor, "shutdown") else executor.close()
+    out = lc.summary(result)
+    if args.one:
+        row = result.table.iloc[0]
+        out["time"] = None if row["time"] != row["time"] else float(row["time"])
+        out["failure"] = row["failure"]
+    if args.json:
+        print(files.dumps_json(out))
+        return 0
+    print(f"{out['task']} at {out['speed']:g} m/s, {out['controller']} "
+          f"{'with the ch. 16 supervisor' if out['supervised'] else 'without landing logic'}:"
+          f" {out['successes']} of {out['runs']} succeeded, {100 * out['rate']:.1f} % "
+          f"(Wilson 95 %: {100 * out['wilson_low']:.1f}-{100 * out['wilson_high']:.1f} %)")
+    failed = {k: v for k, v in out["failures"].items() if v}
+    if failed:
+        print("failures: " + ", ".join(f"{k} {v}" for k, v in failed.items()))
+    if args.plot:
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _executor(args: argparse.Namespace):
+    if args.scheduler:
+        from dask.distributed import Client
+        try:
+            return Client(args.scheduler, timeout=10)
+        except OSError as exc:
+            raise OSError(exc.errno, f"cannot reach the dask scheduler at {args.scheduler} "
+                          f"({exc}); start one or drop --scheduler") from None
+    if args.workers:
+        from concurrent.futures import ProcessPoolExecutor
+        return ProcessPoolExecutor(args.workers)
+    return None
+
+
 def _cmd_report(args: argparse.Namespace) -> int:
     from quadmodel import report
 
@@ -247,6 +336,33 @@ def build_parser() -> argparse.ArgumentParser:
                      help="blackbox files: the session (flight) to fit, numbered from 1; a "
                           "file holding several is refused without it, with their list")
     idf.set_defaults(func=_cmd_identify)
+
+    land = sub.add_parser("land", help="seeded landings on the moving platform (ch. 16): "
+                          "success rate, Wilson 95 %% interval, failure breakdown")
+    land.add_argument("--speed", type=_speed, default=0.3, help="platform speed [m/s]")
+    land.add_argument("--runs", type=_whole("--runs", 1, 100_000, "1000"), default=1000,
+                      help="number of seeded landings (default 1000)")
+    land.add_argument("--seed", type=_whole("--seed", 0, 2**31 - 1, "0"), default=0,
+                      help="base seed (a run's numbers depend on the seed and its index)")
+    land.add_argument("--controller", choices=["LQ", "PID"], default="LQ")
+    land.add_argument("--baseline", action="store_true",
+                      help="ch. 15's descent without landing logic (Test 8 reference)")
+    land.add_argument("--take-off", action="store_true", help="take off from the pad instead")
+    land.add_argument("--no-compensation", action="store_true",
+                      help="no ground-effect feed-forward in the supervised descent")
+    land.add_argument("--ground-effect", default="cheeseman_bennett",
+                      choices=["cheeseman_bennett", "sanchez_cuevas", "none"])
+    land.add_argument("--one", action="store_true", help="fly a single landing (run 0 of "
+                      "--seed) and print its verdict")
+    land.add_argument("--plot", metavar="FILE", help="with --one: draw the landing to FILE")
+    land.add_argument("--json", action="store_true", help="print one strict JSON object")
+    where = land.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_whole("--workers", 1, 64, "2"),
+                       help="fly the chunks on N local processes")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="fly the chunks on a dask scheduler, e.g. tcp://127.0.0.1:8786")
+    _add_set(land)
+    land.set_defaults(func=_cmd_land)
 
     rep = sub.add_parser("report", help="execute every notebook and build HTML + PDF")
     rep.add_argument("--notebooks", default="notebooks", help="folder of chapter notebooks")

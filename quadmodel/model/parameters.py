@@ -386,11 +386,12 @@ class Parameters:
                                  "about this range"))
     ge_turbulence: float = _p(1.0, "-", "assumption: near the surface the rotors' wash "
                               "recirculates and the disturbances grow; no measurement in the "
-                              "report. The disturbance intensities (dist_sigma_*) are scaled "
-                              "by 1 + ge_turbulence (k - 1) / (k_cap - 1), with k the "
-                              "vehicle's mean ground-effect thrust ratio and k_cap its value "
-                              "at the models' cap: 1 doubles them at the lowest height, 0 "
-                              "switches the growth off",
+                              "report (ch. 16.1 blames the turbulence of the downward thrust "
+                              "near the ground). The disturbance intensities (dist_sigma_*) "
+                              "are scaled by 1 + ge_turbulence (k - 1) / (k_R - 1), with k "
+                              "the vehicle's mean ground-effect thrust ratio and k_R its "
+                              "value at one rotor radius of clearance: 1 doubles them there, "
+                              "0 switches the growth off",
                               Range(0.0, 10.0, "the recirculation can only add turbulence "
                                     "(>= 0); above 10 the disturbances at the pad would be "
                                     "ten times the calibrated hover's"))

@@ -1,0 +1,585 @@
+"""Chapter 16 flown: seeded landings on (and take-offs from) the moving platform, judged by
+the touchdown criteria, with the ch. 15 descent without landing logic as the baseline.
+
+Ch. 15 could not land "due to the rather large deviations from the reference when the quad
+rotor is lowered to the height where ground effect is present". `fly_landings` flies B
+landings at once on the flight-calibrated plant (`calibrate.load_calibrated`: coloured
+disturbances and latency of Table 14.1) with, per run ``r`` of a call seeded ``seed``:
+
+* the vehicle's Vicon noise (ch. 1.3 precision) and dropouts (`simulate.Dropouts`'
+  illustrative rate, two in 40 s as Fig. 8.4 shows two in one test), seeded as `simulate`
+  seeds them (``spawn_key=(r,)`` and ``(r, 1)``), the disturbances as
+  `disturbances.DisturbedPlant` (``(r, 2)``);
+* a mass drawn uniformly within ``+-mass_spread`` (default 10 %) of ``m``, a platform path
+  `platform.random_path` at the setup's speed from a start drawn inside the arena, and
+  the vehicle's start offset from the platform, all from ``SeedSequence(seed,
+  spawn_key=(r, 5))``; the platform's Vicon noise from ``(r, 4)``.
+
+So a run's numbers depend on ``(seed, r)`` and the setup only, not on its batch.
+
+The plant is `simulate`'s nonlinear plant with its additions, plus the surface below
+(`disturbances.GroundLoad`, per sample): each rotor's thrust ratio from its own clearance
+above the pad or the floor (`quadmodel.model.ground_effect`), the moments of partial
+coverage at the pad's edge, and disturbances that grow near the surface
+(`Parameters.ge_turbulence`). Contact is geometric: the skids' centre lies
+``Parameters.skid_drop`` below the body origin along ``z_b``; it touches down when it
+reaches the pad's top over the pad, and touching the floor (or a rotor hub reaching the
+pad's top height beside its edge) is a crash. The first contact ends a run's flight (the
+pad holds the vehicle; no bounce model): the touchdown state is judged there by
+`landing.judge_touchdown`.
+
+Two ways to land (`LandingSetup.supervised`):
+
+* **supervised** (ch. 16.1-16.2, new): the supervisor of `landing` (`landing.step_batch`)
+  decides when to descend from the tracking error to the platform estimate and its
+  covariance; the reference leads the platform by the loop's lag with the steady-state
+  Kalman predictor of `estimators` (constant-velocity model), run online on the platform's
+  noisy Vicon positions; the collective is compensated for the modelled ground effect
+  (`quadmodel.control.descent.feedforward_stick`) when ``compensate``.
+* **unsupervised** (ch. 15's attempt, the baseline): Test 8's reference (eq. 12.1 with the
+  exact platform path, lambda = 1) and, from the landing command on, a height reference
+  that descends at `landing.FINAL_DESCENT_RATE` onto the pad; no compensation.
+
+Units: metres, seconds, radians; earth z down (height is ``-z``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pandas as pd
+
+from quadmodel.control import descent
+from quadmodel.errors import QuadmodelError
+from quadmodel.model import ground_effect
+from quadmodel.model.parameters import Parameters, finite_number
+from quadmodel.simulation import disturbances, estimators, landing
+from quadmodel.simulation.calibrate import load_calibrated
+from quadmodel.simulation.campaign import FLIGHT_VICON_VARIANCE
+from quadmodel.simulation.platform import AREA, random_path
+from quadmodel.simulation.scenarios import make_controllers
+from quadmodel.simulation.simulate import NOISE_CHUNK, Dropouts, _StackedParameters
+
+__all__ = ["LandingCampaignError", "TASKS", "CONTROLLERS", "START_OFFSET", "MASS_SPREAD",
+           "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns", "flight_parameters",
+           "fly_landings", "CHUNK", "run_landings", "summary",
+           "figure_landing"]
+
+#: What a run flies: a landing from tracking flight, or a take-off from the pad.
+TASKS = ("land", "take-off")
+CONTROLLERS = ("LQ", "PID")
+#: [m] The vehicle starts within this horizontal distance of the platform (a landing
+#: command given while tracking: Test 8's mean tracking error is of this order, Table 14.4).
+START_OFFSET = 0.3
+#: Relative mass spread of the Monte Carlo (issue 12: mass +-10 %).
+MASS_SPREAD = 0.10
+#: [s] A take-off must reach the tracking height within this time.
+TAKE_OFF_TIMEOUT = 10.0
+#: Samples the platform path extends beyond the flight (the predictor's lead).
+_PATH_MARGIN = 5.0
+
+
+class LandingCampaignError(QuadmodelError):
+    """A landing setup or run count the Monte Carlo cannot fly."""
+
+
+@dataclass(frozen=True)
+class LandingSetup:
+    """One landing system on one platform: platform `speed` [m/s]; `controller` ("LQ" or
+    "PID", the printed designs); `supervised` (the ch. 16.1 supervisor, else the ch. 15
+    plain descent); `compensate` (ground-effect feed-forward); ground-effect `model`
+    (`ground_effect.MODELS` or "none"); `task` ("land" or "take-off"); `duration` [s]
+    (the touchdown deadline after the landing command, `landing.TIMEOUT`); `mass_spread`."""
+
+    speed: float = 0.3
+    controller: str = "LQ"
+    supervised: bool = True
+    compensate: bool = True
+    model: str = "cheeseman_bennett"
+    task: str = "land"
+    duration: float = landing.TIMEOUT
+    mass_spread: float = MASS_SPREAD
+
+    def __post_init__(self):
+        finite_number(self.speed, "speed", LandingCampaignError, nonnegative=True)
+        if not 0 < self.speed <= 1.0:
+            raise LandingCampaignError(f"speed must be in (0, 1] m/s (the platform of Test 8 "
+                                       f"drives 0.3 m/s), got {self.speed}")
+        if self.controller not in CONTROLLERS:
+            raise LandingCampaignError(f"controller must be one of {CONTROLLERS}, got "
+                                       f"{self.controller!r}")
+        if self.model not in ground_effect.MODELS + ("none",):
+            raise LandingCampaignError(f"model must be one of {ground_effect.MODELS} or "
+                                       f"'none', got {self.model!r}")
+        if self.task not in TASKS:
+            raise LandingCampaignError(f"task must be one of {TASKS}, got {self.task!r}")
+        finite_number(self.duration, "duration", LandingCampaignError, positive=True)
+        finite_number(self.mass_spread, "mass_spread", LandingCampaignError,
+                      nonnegative=True)
+        if self.mass_spread >= 0.5:
+            raise LandingCampaignError(f"mass_spread must be below 0.5, got "
+                                       f"{self.mass_spread}")
+
+
+@dataclass(frozen=True)
+class LandingRuns:
+    """The outcome of `fly_landings`: one row per run in `table` (run, mass, success,
+    failure, time [s] of touchdown after the command or NaN, offset_x/offset_y [m] skid
+    centre minus pad centre at contact, v_rel_x/y/z [m/s], roll/pitch [rad] at contact,
+    aborts, floor_contact, final phase) and, for the runs asked for with ``record=``, the
+    traces in `traces` (t, vehicle x/y/z, platform x/y, skid height above the pad, phase
+    code per sample; phases `landing.PHASES`)."""
+
+    setup: LandingSetup
+    seed: int
+    table: pd.DataFrame
+    traces: dict = field(default_factory=dict)
+
+    @property
+    def rate(self) -> landing.SuccessRate:
+        return landing.success_rate(int(self.table["success"].sum()), len(self.table))
+
+
+def flight_parameters(params: Parameters | None = None) -> Parameters:
+    """The plant the landings fly: `params` (default: the calibrated plant of
+    `calibrate.load_calibrated`) at the flights' Vicon variance."""
+    p = load_calibrated() if params is None else params
+    if not isinstance(p, Parameters):
+        raise LandingCampaignError(f"params must be Parameters, got {type(p).__name__}")
+    return p.replace(vicon_variance=FLIGHT_VICON_VARIANCE)
+
+
+def _run_ids(runs) -> np.ndarray:
+    if isinstance(runs, (int, np.integer)) and not isinstance(runs, bool):
+        if runs < 1:
+            raise LandingCampaignError(f"runs must be >= 1, got {runs}")
+        return np.arange(int(runs))
+    ids = np.asarray(runs)
+    if ids.ndim != 1 or ids.size == 0 or ids.dtype.kind not in "iu" or np.any(ids < 0):
+        raise LandingCampaignError(f"runs must be a count >= 1 or run indices >= 0, got "
+                                   f"{runs!r}")
+    return ids.astype(np.int64)
+
+
+def _draws(run: int, seed: int, setup: LandingSetup, T: float, duration: float):
+    """Mass factor, platform path, vehicle start offset of one run (module docstring)."""
+    g = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(run), 5)))
+    mass = 1.0 + setup.mass_spread * (2.0 * g.random() - 1.0)
+    inner = 0.5 * AREA - 0.3
+    start = g.uniform(-inner, inner, size=2)
+    path_seed = int(g.integers(0, 2**31 - 1))
+    angle, radius = g.uniform(-math.pi, math.pi), START_OFFSET * math.sqrt(g.random())
+    path = random_path(duration, path_seed, T, setup.speed, start=start)
+    offset = radius * np.array([math.cos(angle), math.sin(angle)])
+    return mass, path, offset
+
+
+class _Noise:
+    """Per-run standard normal streams ``(B, 6)`` per sample, drawn in `NOISE_CHUNK` blocks
+    (the same stream `simulate` draws for ``spawn_key``)."""
+
+    def __init__(self, run_ids, seed: int, key: tuple, width: int):
+        self.gens = [np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(r),)
+                                                                  + key)) for r in run_ids]
+        self.buf = np.empty((len(run_ids), NOISE_CHUNK, width))
+        self.block = self.buf.transpose(1, 0, 2)
+
+    def at(self, k: int) -> np.ndarray:
+        if k % NOISE_CHUNK == 0:
+            for g, b in zip(self.gens, self.buf):
+                g.standard_normal(out=b)
+        return self.block[k % NOISE_CHUNK]
+
+
+def _body_axes(x):
+    """The body x, y, z axes in the earth frame (the rows of bC_e, eq. 3.4), each
+    ``(B, 3)``: what the hubs and the skids are placed with."""
+    sf, cf = np.sin(x[:, 3]), np.cos(x[:, 3])
+    st, ct_ = np.sin(x[:, 4]), np.cos(x[:, 4])
+    sp_, cp = np.sin(x[:, 5]), np.cos(x[:, 5])
+    return (np.column_stack([ct_ * cp, ct_ * sp_, -st]),
+            np.column_stack([-cf * sp_ + sf * st * cp, cf * cp + sf * st * sp_, sf * ct_]),
+            np.column_stack([sf * sp_ + cf * st * cp, -sf * cp + cf * st * sp_, cf * ct_]))
+
+
+def _earth_velocity(x):
+    """Earth-frame velocity ``eC_b v`` ``(B, 3)`` (the kernel's position derivative)."""
+    sf, cf = np.sin(x[:, 3]), np.cos(x[:, 3])
+    st, ct_ = np.sin(x[:, 4]), np.cos(x[:, 4])
+    sp_, cp = np.sin(x[:, 5]), np.cos(x[:, 5])
+    v1, v2, v3 = x[:, 6], x[:, 7], x[:, 8]
+    return np.column_stack([
+        ct_ * cp * v1 + (-cf * sp_ + sf * st * cp) * v2 + (sf * sp_ + cf * st * cp) * v3,
+        ct_ * sp_ * v1 + (cf * cp + sf * st * sp_) * v2 + (-sf * cp + cf * st * sp_) * v3,
+        -st * v1 + sf * ct_ * v2 + cf * ct_ * v3])
+
+
+class _Surface:
+    """The landing surface and the ground effect on a batch (see the module docstring)."""
+
+    def __init__(self, p: Parameters, model: str):
+        self.geo = ground_effect.rotor_geometry(p)
+        self.model, self.drop, self.gain = model, p.skid_drop, p.ge_turbulence
+        # The turbulence grows with the ground effect, by 1 + ge_turbulence at one rotor
+        # radius of clearance (`Parameters.ge_turbulence`).
+        self.k_ref = float(self._ratio(np.array([self.geo.R]))[0])
+
+    def _ratio(self, clearance):
+        g = self.geo
+        if self.model == "cheeseman_bennett":
+            return ground_effect.cheeseman_bennett(clearance, g.R)
+        return ground_effect.sanchez_cuevas(clearance, g.R, g.d, g.b, g.K_b)
+
+    def pose(self, x, pad_xy) -> "_Pose":
+        """Hubs, skid centre and what lies below them, from the true state ``(B, 15)``."""
+        g = self.geo
+        ex, ey, ez = _body_axes(x)
+        P = x[:, :3]
+        # Rotors 1-4 on +x_b, +y_b, -x_b, -y_b (eq. 3.31-3.32; `ground_effect.rotor_positions`).
+        hubs = np.stack([P + g.l * ex, P + g.l * ey, P - g.l * ex, P - g.l * ey], axis=1)
+        hub_off = np.hypot(hubs[..., 0] - pad_xy[:, None, 0], hubs[..., 1] - pad_xy[:, None, 1])
+        skid = P + self.drop * ez
+        off = np.hypot(skid[:, 0] - pad_xy[:, 0], skid[:, 1] - pad_xy[:, 1])
+        return _Pose(hubs, hub_off, skid, off)
+
+    def load(self, pose: "_Pose", active) -> disturbances.GroundLoad:
+        B = active.size
+        if self.model == "none":
+            one = np.ones(B)
+            return disturbances.GroundLoad(one, np.zeros(B), np.zeros(B), one)
+        g = self.geo
+        below = np.where(pose.hub_off <= g.surface_radius, g.surface_height, 0.0)
+        clearance = -pose.hubs[..., 2] - below
+        # A run that has touched down is no longer flown: out of ground effect there.
+        clearance = np.where(active[:, None], np.maximum(clearance, 1e-3), 1e3)
+        k = self._ratio(clearance)
+        thrust = k.mean(axis=1)
+        turbulence = 1.0 + self.gain * (thrust - 1.0) / (self.k_ref - 1.0)
+        return disturbances.GroundLoad(thrust, k[:, 3] - k[:, 1], k[:, 0] - k[:, 2],
+                                       turbulence)
+
+    def contact(self, pose: "_Pose"):
+        """``(touch, crash)`` per run: the skids' centre on the pad, and floor or pad-edge
+        contact (a crash)."""
+        g = self.geo
+        over = pose.skid_off <= g.surface_radius
+        height = -pose.skid[:, 2]
+        touch = over & (height <= g.surface_height)
+        edge = ((np.abs(pose.hub_off - g.surface_radius) <= g.R)
+                & (-pose.hubs[..., 2] <= g.surface_height))
+        crash = (~over & (height <= 0.0)) | edge.any(axis=1)
+        return touch & ~crash, crash
+
+
+@dataclass(frozen=True)
+class _Pose:
+    hubs: np.ndarray
+    hub_off: np.ndarray
+    skid: np.ndarray
+    skid_off: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Predictor:
+    """The online platform filter of a supervised landing: per-axis steady-state gain `M`
+    (n, 1), transition `Phi`, the lead transition `F`, the position sigma [m]."""
+
+    M: np.ndarray
+    Phi: np.ndarray
+    F: np.ndarray
+    sigma: float
+    r: float
+
+
+_PREDICTORS: dict = {}
+
+
+def predictor_for(p: Parameters, controller: str, speed: float) -> tuple[_Predictor, float]:
+    """The constant-velocity platform filter for platform `speed` (its intensity measured on
+    `estimators.platform_statistics` paths at that speed) and its lead [s]: the phase delay
+    of the printed `controller`'s tracking loop at the platform's median velocity frequency
+    (`estimators.loop_lag`, as notebook 16.2 measures it). Cached per arguments."""
+    from quadmodel.control import pid
+    from quadmodel.control.closedloop import Loop
+
+    key = (p.T, FLIGHT_VICON_VARIANCE, controller, float(speed))
+    if key not in _PREDICTORS:
+        stats = estimators.platform_statistics(T=p.T, speed=speed)
+        model = stats.models(p.T, FLIGHT_VICON_VARIANCE)["CV"]
+        gain = estimators.steady_state_gain(model)
+        omega = estimators.platform_frequency(T=p.T, speed=speed)
+        loop = Loop(p).tracking("x") if controller == "LQ" else pid.pid_closed_loop(p)[0, 0]
+        lead = estimators.loop_lag(loop, omega)
+        _PREDICTORS[key] = (_Predictor(np.asarray(gain.M)[:, 0], np.asarray(model.Phi),
+                                       model.transition(lead), math.sqrt(gain.Pf[0, 0]),
+                                       model.r), lead)
+    return _PREDICTORS[key]
+
+
+def _check_record(record, ids) -> list[int]:
+    rec = [int(r) for r in record]
+    missing = sorted(set(rec) - set(ids.tolist()))
+    if missing:
+        raise LandingCampaignError(f"record asks for runs {missing} that are not flown")
+    return rec
+
+
+def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
+                 params: Parameters | None = None, design=None, record=(),
+                 substeps: int = 4) -> LandingRuns:
+    """Fly `runs` seeded landings (or take-offs) of `setup` (module docstring) and judge
+    them. `runs`: a count or run indices; `params`: the plant (default
+    `flight_parameters`); `design`: the LQ design (default the printed one); `record`: run
+    indices whose traces to keep; `substeps`: RK4 steps per sample."""
+    setup = LandingSetup() if setup is None else setup
+    if not isinstance(setup, LandingSetup):
+        raise LandingCampaignError(f"setup must be a LandingSetup, got {setup!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise LandingCampaignError(f"seed must be a whole number >= 0, got {seed!r}")
+    ids = _run_ids(runs)
+    rec = _check_record(record, ids)
+    p0 = flight_parameters(params)
+    T, B = p0.T, ids.size
+    take_off = setup.task == "take-off"
+    horizon = TAKE_OFF_TIMEOUT if take_off else setup.duration
+    N = int(round(horizon / T))
+    draws = [_draws(r, seed, setup, T, horizon + _PATH_MARGIN) for r in ids]
+    mass = np.array([d[0] for d in draws])
+    plants = _StackedParameters([p0.replace(m=p0.m * f) for f in mass])
+    K = N + 1
+    px = np.stack([d[1].x[:K] for d in draws]), np.stack([d[1].y[:K] for d in draws])
+    pv = np.stack([d[1].vx[:K] for d in draws]), np.stack([d[1].vy[:K] for d in draws])
+    ctrl = make_controllers(p0, design)[setup.controller]()
+    surface = _Surface(p0, setup.model)
+    base = p0.platform_height + p0.skid_drop          # body-origin height with skids on pad
+
+    x = np.zeros((B, 15))
+    x[:, 0], x[:, 1] = px[0][:, 0], px[1][:, 0]
+    if take_off:
+        x[:, 2] = -base
+        x[:, 6], x[:, 7] = pv[0][:, 0], pv[1][:, 0]
+        phase0 = landing.Phase.TAKE_OFF
+    else:
+        x[:, :2] += np.stack([d[2] for d in draws])
+        x[:, 2] = -(landing.TRACK_HEIGHT + base)
+        phase0 = landing.Phase.TRACK
+    plant = disturbances.DisturbedPlant(plants, ids, seed, T, substeps, False)
+    noise = _Noise(ids, seed, (), 6)
+    pad_noise = _Noise(ids, seed, (4,), 2)
+    sigma_v = math.sqrt(p0.vicon_variance)
+    drop = np.stack([Dropouts().mask(int(r), seed, K, T) for r in ids])
+
+    pred, lead = predictor_for(p0, setup.controller, setup.speed)
+    n = pred.Phi.shape[0]
+    xf = np.zeros((B, 2, n))                          # x_hat(k|k-1) per axis
+    xf[:, 0, 0], xf[:, 1, 0] = px[0][:, 0], px[1][:, 0]
+    state = landing.start_batch(B, 0.0, phase0)
+    sigma = np.full(B, pred.sigma)
+    h_cmd = -x[:, 2] - base
+    hold_xy = x[:, :2].copy()
+
+    active = np.ones(B, dtype=bool)
+    lifted = ~np.full(B, take_off)                    # take-off: contact counts once airborne
+    touch_t = np.full(B, np.nan)
+    crashed = np.zeros(B, dtype=bool)
+    at_touch = np.full((B, 15), np.nan)
+    pad_v_touch = np.full((B, 2), np.nan)
+    pad_xy_touch = np.full((B, 2), np.nan)
+    airborne_t = np.full(B, np.nan)
+    traces = {r: [] for r in rec}
+    rows = {r: i for i, r in enumerate(ids.tolist())}
+    buf = np.empty((2, B, 15))
+    for k in range(K):
+        t = k * T
+        pad_xy = np.column_stack([px[0][:, k], px[1][:, k]])
+        pose = surface.pose(x, pad_xy)
+        touch, crash = surface.contact(pose)
+        touch &= active & lifted
+        crash &= active
+        newly = touch | crash
+        if newly.any():
+            touch_t[touch] = t
+            crashed |= crash
+            at_touch[newly] = x[newly]
+            pad_v_touch[newly] = np.column_stack([pv[0][newly, k], pv[1][newly, k]])
+            pad_xy_touch[newly] = pad_xy[newly]
+        y = x[:, :6] + sigma_v * noise.at(k)
+        y[drop[:, k], 3:] = 0.0
+        z_pad = pad_xy + math.sqrt(pred.r) * pad_noise.at(k)
+        # The filter: x_hat(k|k) = x_hat(k|k-1) + M (z - H x_hat(k|k-1)).
+        upd = xf + pred.M[None, None, :] * (z_pad - xf[:, :, 0])[:, :, None]
+        est_now = upd[:, :, 0]
+        est_lead = upd @ pred.F[0]
+        xf = upd @ pred.Phi.T
+        h_meas = -y[:, 2] - base
+        if setup.supervised:
+            state, cmd = landing.step_batch(state, t, est_now - y[:, :2], sigma, h_meas,
+                                            touch)
+            h_ref, rate, track = cmd.h_ref, cmd.rate, cmd.track
+            ref_xy = np.where(track[:, None], est_lead, hold_xy)
+        else:
+            h_ref = np.zeros(B)
+            rate = np.full(B, landing.FINAL_DESCENT_RATE)
+            ref_xy = pad_xy + np.column_stack([pv[0][:, k], pv[1][:, k]])  # eq. 12.1, lambda 1
+        lifted |= h_meas > 0.02
+        if take_off:
+            up = active & np.isnan(airborne_t) & (state.phase == landing.PHASES.index(
+                landing.Phase.TRACK))
+            airborne_t[up] = t
+        active &= ~newly
+        if take_off:
+            active &= np.isnan(airborne_t)
+        for r in rec:
+            i = rows[r]
+            traces[r].append((t, *x[i, :3], *pad_xy[i], -x[i, 2] - base,
+                              int(state.phase[i]) if setup.supervised else -1))
+        if not active.any() or k == N:
+            break
+        step = np.clip(h_ref - h_cmd, -rate * T, rate * T)
+        h_cmd = h_cmd + step
+        r_now = np.column_stack([ref_xy, -(h_cmd + base), np.zeros(B)])
+        u = np.array(ctrl.step(y, r_now) if k else _reset_and_step(ctrl, y, r_now))
+        if setup.supervised and setup.compensate and setup.model != "none":
+            u[:, 2] = descent.feedforward_stick(u[:, 2], np.maximum(h_meas + p0.skid_drop,
+                                                                    1e-3), p0, setup.model)
+        load = surface.load(pose, active)
+        plant.step(x, u, k, t, buf, ground=load)
+        x_next = buf[1]
+        x_next[~active] = x[~active]
+        x = x_next.copy()
+        if not np.all(np.isfinite(x[active])):
+            raise LandingCampaignError("a landing's state became non-finite: the plant or "
+                                       "controller diverged")
+    table = _judge(ids, p0.m * mass, setup, touch_t, crashed, at_touch, pad_v_touch, pad_xy_touch,
+                   state, airborne_t, surface)
+    frames = {r: pd.DataFrame(v, columns=["t", "x", "y", "z", "pad_x", "pad_y", "h",
+                                          "phase"]) for r, v in traces.items()}
+    return LandingRuns(setup, int(seed), table, frames)
+
+
+def _reset_and_step(ctrl, y, r):
+    ctrl.reset(y)
+    return ctrl.step(y, r)
+
+
+def _judge(ids, mass, setup, touch_t, crashed, at_touch, pad_v, pad_xy, state, airborne_t,
+           surface) -> pd.DataFrame:
+    """One row per run (see `LandingRuns`)."""
+    rows = []
+    aborts = np.asarray(state.aborts) if setup.supervised else np.zeros(ids.size, int)
+    for i, r in enumerate(ids):
+        xs = at_touch[i]
+        contact = not np.isnan(xs[0])
+        if contact:
+            skid = xs[:3] + surface.drop * _body_axes(xs[None])[2][0]
+            offset = skid[:2] - pad_xy[i]
+            v = _earth_velocity(xs[None])[0]
+            v_rel = np.array([v[0] - pad_v[i, 0], v[1] - pad_v[i, 1], v[2]])
+            roll, pitch = float(xs[3]), float(xs[4])
+        else:
+            offset, v_rel, roll, pitch = np.full(2, np.nan), np.full(3, np.nan), np.nan, np.nan
+        if setup.task == "take-off":
+            ok = not crashed[i] and not np.isnan(airborne_t[i])
+            failure = None if ok else ("floor contact" if crashed[i] else "timeout")
+            time = airborne_t[i]
+        else:
+            time = None if (crashed[i] or not contact) else float(touch_t[i])
+            verdict = landing.judge_touchdown(
+                offset if time is not None else np.zeros(2),
+                v_rel if time is not None else np.zeros(3),
+                roll if time is not None else 0.0, pitch if time is not None else 0.0,
+                floor_contact=bool(crashed[i]), time=time, aborts=int(aborts[i]))
+            ok = verdict.success
+            failure = None if ok else verdict.failure.value
+            time = touch_t[i]
+        rows.append(dict(run=int(r), mass=float(mass[i]), success=bool(ok), failure=failure,
+                         time=float(time) if time is not None else np.nan,
+                         offset_x=offset[0], offset_y=offset[1], v_rel_x=v_rel[0],
+                         v_rel_y=v_rel[1], v_rel_z=v_rel[2], roll=roll, pitch=pitch,
+                         aborts=int(aborts[i]), floor_contact=bool(crashed[i]),
+                         phase=(landing.PHASES[int(state.phase[i])].value
+                                if setup.supervised else "")))
+    return pd.DataFrame(rows)
+
+
+#: Runs per chunk of `run_landings` (a chunk is one batched `fly_landings` call).
+CHUNK = 250
+
+
+def _fly_chunk(kwargs: dict) -> pd.DataFrame:
+    return fly_landings(**kwargs).table
+
+
+def run_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
+                 params: Parameters | None = None, executor=None, chunk: int = CHUNK,
+                 progress: bool = False) -> LandingRuns:
+    """`fly_landings` in chunks of `chunk` runs, on `executor` when given (a
+    ``dask.distributed.Client`` or a ``concurrent.futures`` executor: anything whose
+    ``submit(fn, arg).result()`` works), else here, with a progress bar on stderr when
+    `progress`. Runs are seeded by ``(seed, run)``, so the table equals one `fly_landings`
+    call's whichever way it is split (tested)."""
+    from quadmodel.simulation.campaign import _progress
+
+    ids = _run_ids(runs)
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise LandingCampaignError(f"chunk must be a whole number >= 1, got {chunk!r}")
+    setup = LandingSetup() if setup is None else setup
+    parts = [dict(setup=setup, runs=ids[i:i + chunk], seed=seed, params=params)
+             for i in range(0, ids.size, chunk)]
+    bar = _progress(ids.size, f"landings at {setup.speed:g} m/s") if progress else None
+    tables = []
+    futures = [executor.submit(_fly_chunk, kw) for kw in parts] if executor else None
+    for j, kw in enumerate(parts):
+        tables.append(futures[j].result() if futures else _fly_chunk(kw))
+        if bar is not None:
+            bar.update(len(kw["runs"]))
+    if bar is not None:
+        bar.close()
+    return LandingRuns(setup, int(seed), pd.concat(tables, ignore_index=True))
+
+
+def summary(result: LandingRuns) -> dict:
+    """The success rate with its Wilson 95 % interval and the failure breakdown of
+    `result`, as plain numbers (strict-JSON ready)."""
+    rate = result.rate
+    counts = result.table["failure"].value_counts()
+    return {"task": result.setup.task, "speed": result.setup.speed,
+            "controller": result.setup.controller, "supervised": result.setup.supervised,
+            "runs": rate.runs, "successes": rate.successes, "rate": rate.rate,
+            "wilson_low": rate.low, "wilson_high": rate.high,
+            "failures": {f.value: int(counts.get(f.value, 0)) for f in landing.Failure}}
+
+
+def figure_landing(result: LandingRuns, run: int):
+    """One recorded landing of `result` (``record=[run]``) as a figure: top view of the
+    vehicle and the pad, skid height above the pad against time, and the supervisor's
+    phase timeline."""
+    import matplotlib.pyplot as plt
+
+    if run not in result.traces:
+        raise LandingCampaignError(f"run {run} was not recorded: fly it with record=[{run}]")
+    tr = result.traces[run]
+    row = result.table.set_index("run").loc[run]
+    fig, (top, height, phases) = plt.subplots(1, 3, figsize=(13, 4),
+                                             gridspec_kw={"width_ratios": [1, 1.4, 1.4]})
+    top.plot(tr["pad_x"], tr["pad_y"], color="0.5", lw=2, label="pad centre")
+    top.plot(tr["x"], tr["y"], color="C0", lw=1, label="vehicle")
+    top.plot(tr["x"].iloc[-1], tr["y"].iloc[-1], "o", color="C3", label="end")
+    top.set(xlabel="x [m]", ylabel="y [m]", title="top view", aspect="equal")
+    top.legend(fontsize=8)
+    height.plot(tr["t"], tr["h"], color="C0")
+    height.axhline(0.0, color="0.3", lw=0.8)
+    height.set(xlabel="t [s] after the landing command", ylabel="skid height above pad [m]",
+               title=f"{'success' if row['success'] else row['failure']}")
+    if result.setup.supervised:
+        names = [ph.value for ph in landing.PHASES]
+        phases.step(tr["t"], tr["phase"], where="post", color="C2")
+        phases.set_yticks(range(len(names)), names, fontsize=8)
+        phases.set(xlabel="t [s]", title="supervisor phase")
+    else:
+        phases.set_axis_off()
+        phases.text(0.5, 0.5, "no supervisor (ch. 15 descent)", ha="center")
+    fig.tight_layout()
+    return fig
