@@ -17,10 +17,16 @@ printed value (the reading of a plot, "found through inspection", ch. 14).
 
 `ablation` counts the held-out cells each plant meets: idealised; + measured noise; +
 latency; + drag; + disturbances; the calibrated set; all (`ablation_plants`).
+
+`gain_diagnosis` is a diagnosis, not a validation: it flies the step tests with the
+printed gains scaled (PID position loops, LQ integral gains ``K_i``) to measure how rise
+and overshoot move with the gains, the test of the hypothesis that the flown gains were
+not the printed ones (ch. 15: the LQ integral action was hand-tuned after the design).
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -36,7 +42,8 @@ from quadmodel.simulation.campaign import (FLIGHT_VICON_VARIANCE, Campaign, flig
 from quadmodel.simulation.scenarios import CONTROLLERS, FlightRun, make_controllers, run_batch
 
 __all__ = ["TESTS", "SEEDS", "SEED", "HELD_OUT_TABLES", "fly", "held_out", "cell_key",
-           "within_tolerance", "ablation_plants", "ablation"]
+           "within_tolerance", "ablation_plants", "ablation", "PID_POSITION_GAINS",
+           "gain_diagnosis"]
 
 #: The held-out tests: steps (3-5), sinusoids (6), platform tracking (8).
 TESTS = (3, 4, 5, 6, 8)
@@ -47,20 +54,22 @@ HELD_OUT_TABLES = ("14.2", "14.3", "14.4", "ch-14.3")
 
 
 def fly(p: Parameters, seeds=SEEDS, *, noise: bool = True, path_seed: int = 0,
-        design: lq.Design | None = None) -> list[Campaign]:
-    """One `Campaign` of `TESTS` per seed for the plant `p` (controllers designed for
-    `design`, default the printed design for `p` without its additions).
+        design: lq.Design | None = None, tests=TESTS, base: Parameters | None = None
+        ) -> list[Campaign]:
+    """One `Campaign` of `tests` per seed for the plant `p` (controllers designed for
+    `design`, default the printed design for `p` without its additions; the PID's gains
+    those of `base`, default `p` without its additions).
     One `simulate` call per test duration for all seeds and controllers."""
     from quadmodel.simulation.calibrate import printed_design_parameters
 
-    base = printed_design_parameters(p)
+    base = base if base is not None else printed_design_parameters(p)
     design = design if design is not None else lq.design(base)
     q = p.replace(vicon_variance=FLIGHT_VICON_VARIANCE)
     path = platform.random_path(platform.DURATION_TEST8, path_seed, T=q.T)
     defs = flight_tests(path)
     factories = make_controllers(base, design)
     groups: dict[float, list[int]] = {}
-    for n in TESTS:
+    for n in tests:
         groups.setdefault(defs[n].duration, []).append(n)
     runs: dict[int, dict] = {s: {} for s in seeds}
     for duration, numbers in sorted(groups.items(), reverse=True):
@@ -70,7 +79,7 @@ def fly(p: Parameters, seeds=SEEDS, *, noise: bool = True, path_seed: int = 0,
         for b, (s, n, c) in enumerate(keys):
             runs[s][(n, c)] = FlightRun(n, c, res.t, res.x[b], res.y[b], res.u[b], res.r[b])
     settings = dict(seed=SEED, noise=noise, path_seed=path_seed)
-    return [Campaign({k: runs[s][k] for k in sorted(runs[s])}, {n: defs[n] for n in TESTS},
+    return [Campaign({k: runs[s][k] for k in sorted(runs[s])}, {n: defs[n] for n in tests},
                      path, settings | {"seeds_index": s}) for s in seeds]
 
 
@@ -149,3 +158,37 @@ def ablation(calibrated: Parameters, seeds=SEEDS) -> pd.DataFrame:
         rows.append(dict(plant=name, **{f"{c} within": int(n[c]) for c in CONTROLLERS},
                          **{f"{c} cells": int(total[c]) for c in CONTROLLERS}))
     return pd.DataFrame(rows).set_index("plant")
+
+
+#: The PID's position-loop gains (Table 10.1) that `gain_diagnosis` scales.
+PID_POSITION_GAINS = tuple(f"pid_{k}_{a}" for k in ("kp", "ki") for a in "xyz")
+
+
+def gain_diagnosis(p: Parameters, factors, seeds=(0,)) -> pd.DataFrame:
+    """Diagnosis, not validation: Tests 3-5 flown on plant `p` with the printed gains
+    scaled by each of `factors` (the PID's `PID_POSITION_GAINS`, the LQ's integral gains
+    ``K_i`` of eq. 11.71; the rest of each design as printed). One row per (factor,
+    controller, axis, direction, metric) of rise time and overshoot: ``simulated`` (median
+    over `seeds`), ``flight``, and ``toward`` (the scaled gains' cell closer to the flight
+    than the printed gains' cell, for factor != 1)."""
+    from quadmodel.simulation.calibrate import printed_design_parameters
+
+    base = printed_design_parameters(p)
+    printed = lq.design(base)
+    frames = []
+    for k in sorted(set(float(f) for f in factors) | {1.0}):
+        pid = base.replace(**{g: k * getattr(base, g) for g in PID_POSITION_GAINS})
+        design = replace(printed, Ki=k * printed.Ki)
+        runs = fly(p, seeds, design=design, tests=(3, 4, 5), base=pid)
+        cells = pd.concat([side_by_side(step_table(c)).assign(seed=s)
+                           for s, c in zip(seeds, runs)], ignore_index=True)
+        cells = cells[cells["metric"].isin(["rise_time", "overshoot"])]
+        frames.append(cells.groupby(_KEYS[1:], sort=False).agg(
+            simulated=("simulated", "median"), flight=("flight", "first"))
+            .reset_index().assign(factor=k))
+    out = pd.concat(frames, ignore_index=True)
+    ref = out[out["factor"] == 1.0].set_index(_KEYS[1:])["simulated"]
+    at_one = ref.reindex(pd.MultiIndex.from_frame(out[_KEYS[1:]])).to_numpy()
+    out["toward"] = ((out["simulated"] - out["flight"]).abs() < (at_one - out["flight"]).abs())
+    out.loc[out["factor"] == 1.0, "toward"] = False
+    return out[["factor"] + _KEYS[1:] + ["simulated", "flight", "toward"]]
