@@ -64,7 +64,7 @@ from quadmodel.simulation.simulate import NOISE_CHUNK, Dropouts, _StackedParamet
 
 __all__ = ["LandingCampaignError", "TASKS", "CONTROLLERS", "START_OFFSET", "MASS_SPREAD",
            "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns", "flight_parameters",
-           "fly_landings", "CHUNK", "run_landings", "summary",
+           "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep", "summary",
            "figure_landing"]
 
 #: What a run flies: a landing from tracking flight, or a take-off from the pad.
@@ -538,6 +538,39 @@ def run_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
     if bar is not None:
         bar.close()
     return LandingRuns(setup, int(seed), pd.concat(tables, ignore_index=True))
+
+
+#: [m/s] The platform speeds of the Monte Carlo (issue 12): 0.3 is Test 8's platform.
+SPEEDS = (0.1, 0.2, 0.3, 0.4, 0.5)
+
+
+def sweep(speeds=SPEEDS, runs=1000, seed: int = 0, *, setup: LandingSetup | None = None,
+          params: Parameters | None = None, executor=None, chunk: int = CHUNK,
+          progress: bool = False) -> pd.DataFrame:
+    """`run_landings` of `setup` (default `LandingSetup()`) at each platform speed of
+    `speeds`, every chunk of every speed submitted to `executor` at once when given: one
+    `summary` row per speed (failure counts as columns). The same seeds at every speed
+    (common random numbers), so the speeds differ by the platform only."""
+    base = LandingSetup() if setup is None else setup
+    setups = [replace(base, speed=float(v)) for v in speeds]
+    if not setups:
+        raise LandingCampaignError("speeds must name at least one platform speed")
+    if executor is None:
+        results = [run_landings(s, runs, seed, params=params, chunk=chunk, progress=progress)
+                   for s in setups]
+    else:
+        ids = _run_ids(runs)
+        jobs = [(s, [executor.submit(_fly_chunk, dict(setup=s, runs=ids[i:i + chunk],
+                                                      seed=seed, params=params))
+                     for i in range(0, ids.size, chunk)]) for s in setups]
+        results = [LandingRuns(s, int(seed), pd.concat([f.result() for f in fs],
+                                                      ignore_index=True)) for s, fs in jobs]
+    rows = []
+    for res in results:
+        out = summary(res)
+        failures = out.pop("failures")
+        rows.append({**out, **failures})
+    return pd.DataFrame(rows)
 
 
 def summary(result: LandingRuns) -> dict:
