@@ -80,19 +80,23 @@ PF = E.steady_state_gain(E.singer(0.05, 2.0)).Pf[0, 0]
 T = 1 / 64                                                   # exact in binary: exact dwell times
 
 
-def obs(t, e, h, contact=False, var=PF):
-    return L.Observation(t, (e, 0.0), np.eye(2) * var, h, -0.2, contact)
+def obs(t, e, h, contact=False, var=PF, window=math.inf):
+    return L.Observation(t, (e, 0.0), np.eye(2) * var, h, -0.2, contact, window)
 
 
-def fly(errors, heights, contacts=None, state=None):
-    """Feed a scripted sequence; return the states' phases and the last state."""
+def fly(errors, heights, contacts=None, state=None, windows=None, states=None):
+    """Feed a scripted sequence; return the states' phases and the last state (and every
+    state after each sample into `states`, when given a list)."""
     state = state if state is not None else L.start(0.0)
     phases = [state.phase]
     for k, (e, h) in enumerate(zip(errors, heights)):
         c = bool(contacts[k]) if contacts is not None else False
-        state, cmd = L.step(state, obs(k * T, e, h, c))
+        w = windows[k] if windows is not None else math.inf
+        state, cmd = L.step(state, obs(k * T, e, h, c, window=w))
         assert cmd == L._COMMANDS[state.phase]
         phases.append(state.phase)
+        if states is not None:
+            states.append(state)
     return phases, state
 
 
@@ -101,13 +105,49 @@ def transitions(phases):
 
 
 def landing_script(n=1500):
-    """Climb to track height, converge the error, descend to the pad, touch and stay."""
+    """Climb to track height, converge the error, descend to the hold at `FINAL_HEIGHT`,
+    wait there `HOLD_DWELL` and half a second more, descend to the pad, touch and stay."""
     t = np.arange(n) * T
     e = 0.3 * np.exp(-t / 0.5)
     t_desc = 4.0                                             # after dwell, start lowering
+    t_low = t_desc + (L.TRACK_HEIGHT - L.FINAL_HEIGHT) / 0.4 + L.HOLD_DWELL + 0.5
     h = np.where(t < 1.0, L.TRACK_HEIGHT * t, L.TRACK_HEIGHT)
-    h = np.where(t > t_desc, np.maximum(L.TRACK_HEIGHT - 0.4 * (t - t_desc), 0.0), h)
+    h = np.where(t > t_desc, np.maximum(L.TRACK_HEIGHT - 0.4 * (t - t_desc), L.FINAL_HEIGHT),
+                 h)
+    h = np.where(t > t_low, np.maximum(L.FINAL_HEIGHT - 0.2 * (t - t_low), 0.0), h)
     return e, h, h <= 0.0
+
+
+#: [m] A descent height between the track and the hold band: descending, not holding.
+MID = (L.TRACK_HEIGHT + L.FINAL_HEIGHT) / 2
+
+
+def abort_script(n=600):
+    """Descending with a good error, then the error grows beyond `HOLD_BUDGET`, climbs
+    back to track height after the abort and converges again."""
+    t = np.arange(n) * T
+    e = np.where(t < 1.0, 0.01, np.minimum(0.01 + 0.4 * (t - 1.0), 1.5 * L.HOLD_BUDGET))
+    e = np.where(t > 1.0 + 2 * L.HOLD_BUDGET / 0.4, 0.01, e)  # and converges again later
+    t_up = 1.0 + L.HOLD_BUDGET / 0.4 + 0.5                    # the climb begins after it
+    h = np.where(t < t_up, MID, np.minimum(MID + 0.5 * (t - t_up), L.TRACK_HEIGHT))
+    return e, h
+
+
+#: [s] The hold script's times: the margin leaves the budget at `T_OUT` for 0.1 s, the
+#: window stays one float short of `FINAL_WINDOW` until `T_WINDOW`.
+T_OUT, T_WINDOW = 0.5, 0.6 + L.HOLD_DWELL + 1.0
+
+
+def hold_script(n=1500):
+    """Holding at `FINAL_HEIGHT` from the start (descend): the margin inside, then out of
+    `DESCEND_BUDGET` but inside `HOLD_BUDGET` for 0.1 s (the dwell resets, no abort), inside
+    again; the window one float short of `FINAL_WINDOW` until `T_WINDOW`, then exactly at
+    it; the skids never touch, so the final descent goes on."""
+    t = np.arange(n) * T
+    e = np.where((t >= T_OUT) & (t < T_OUT + 0.1), (L.DESCEND_BUDGET + L.HOLD_BUDGET) / 2,
+                 0.01)
+    w = np.where(t < T_WINDOW, np.nextafter(L.FINAL_WINDOW, 0.0), L.FINAL_WINDOW)
+    return e, np.full(n, L.FINAL_HEIGHT), w
 
 
 def test_a_converging_error_lands_through_every_phase_in_order():
@@ -144,29 +184,94 @@ def test_a_noisy_dwell_restarts():
 
 def test_a_growing_error_aborts_and_climbs_back_to_track():
     # Descending with a good error, then the error grows: abort, climb, track, align again.
-    n = 600
-    t = np.arange(n) * T
-    e = np.where(t < 1.0, 0.01, np.minimum(0.01 + 0.2 * (t - 1.0), 0.2))
-    e = np.where(t > 2.5, 0.01, e)                           # and converges again later
-    h = np.where(t < 2.0, 0.8, np.minimum(0.8 + 0.5 * (t - 2.0), L.TRACK_HEIGHT))
+    e, h = abort_script()
     phases, state = fly(e, h, state=L.SupervisorState(Phase.DESCEND, 0.0))
-    assert transitions(phases)[:4] == [
+    assert transitions(phases) == [
         (Phase.DESCEND, Phase.ABORT), (Phase.ABORT, Phase.TRACK),
         (Phase.TRACK, Phase.ALIGN), (Phase.ALIGN, Phase.DESCEND)]
     assert state.aborts == 1
     assert L._COMMANDS[Phase.ABORT].h_ref == L.TRACK_HEIGHT
     k_abort = phases.index(Phase.ABORT) - 1
-    assert L.margin(obs(0, e[k_abort], 0.8)) > L.ABORT_BUDGET
-    assert L.margin(obs(0, e[k_abort - 1], 0.8)) <= L.ABORT_BUDGET
+    assert L.margin(obs(0, e[k_abort], MID)) > L.HOLD_BUDGET
+    assert L.margin(obs(0, e[k_abort - 1], MID)) <= L.HOLD_BUDGET
+    # Descend tolerates what would abort the final descent: the hysteresis of the hold.
+    assert L.margin(obs(0, e[k_abort - 1], MID)) > L.ABORT_BUDGET
+    # The climb back ends at track height, not before.
+    k_track = phases.index(Phase.TRACK) - 1
+    assert h[k_track] >= L.TRACK_HEIGHT - L.HEIGHT_TOLERANCE > h[k_track - 1]
 
 
-def test_a_growing_covariance_alone_aborts():
+def hold(e, h, w, dwell_from=None):
+    """Fly a script from descend; return the phases and the states after each sample."""
+    states = []
+    phases, _ = fly(e, h, windows=w, state=L.SupervisorState(Phase.DESCEND, 0.0, dwell_from),
+                    states=states)
+    return phases, states
+
+
+def test_the_final_descent_waits_for_the_hold_dwell_at_the_hold_height():
+    # Descending from track height with a good margin: the dwell of align does not carry
+    # over, the hold dwell begins on the first sample in the hold band and the final
+    # descent follows exactly HOLD_DWELL later.
+    n = 600
+    t = np.arange(n) * T
+    h = np.maximum(L.TRACK_HEIGHT - 0.4 * t, L.FINAL_HEIGHT)
+    phases, states = hold(np.full(n, 0.01), h, None)
+    assert transitions(phases) == [(Phase.DESCEND, Phase.FINAL_DESCENT)]
+    k_hold = int(np.argmax(h <= L.FINAL_HEIGHT + L.HEIGHT_TOLERANCE))
+    assert all(s.dwell_from is None for s in states[:k_hold])
+    assert states[k_hold].dwell_from == k_hold * T           # set on the first inside sample
+    k_final = phases.index(Phase.FINAL_DESCENT) - 1
+    assert (k_final - k_hold) * T == L.HOLD_DWELL
+    assert states[k_final].dwell_from is None and states[k_final].since == k_final * T
+
+
+def test_a_hold_dwell_restarts_and_the_window_gates_the_final_descent():
+    e, h, w = hold_script()
+    phases, states = hold(e, h, w)
+    assert transitions(phases) == [(Phase.DESCEND, Phase.FINAL_DESCENT)]
+    assert states[0].dwell_from == 0.0                       # starts on the first sample
+    k_out = int(np.argmax(e > L.DESCEND_BUDGET))
+    assert k_out * T >= T_OUT and states[k_out - 1].dwell_from == 0.0
+    # The margin leaves the budget (inside the hold budget: no abort): the dwell resets...
+    assert all(s.dwell_from is None and s.phase is Phase.DESCEND
+               for s, x in zip(states, e) if x > L.DESCEND_BUDGET)
+    k_back = k_out + int(np.argmax(e[k_out:] <= L.DESCEND_BUDGET))
+    assert states[k_back].dwell_from == k_back * T            # ...and starts over
+    # The dwell is complete at k_back + HOLD_DWELL, but the window is one float short of
+    # FINAL_WINDOW until T_WINDOW: it waits there, and descends on the first sample at it.
+    k_done = k_back + round(L.HOLD_DWELL / T)
+    k_window = int(np.argmax(w >= L.FINAL_WINDOW))
+    assert k_done < k_window and w[k_window] == L.FINAL_WINDOW
+    assert all(s.phase is Phase.DESCEND and s.dwell_from == k_back * T
+               for s in states[k_done:k_window])
+    assert phases.index(Phase.FINAL_DESCENT) - 1 == k_window
+    # With the window long from the start, the final descent follows the dwell at once.
+    phases, _ = hold(e, h, np.full(len(e), L.FINAL_WINDOW))
+    assert phases.index(Phase.FINAL_DESCENT) - 1 == k_done
+
+
+def test_a_hold_dwell_resets_on_a_single_sample_just_outside_the_budget():
+    n = 300
+    e = np.full(n, 0.0)
+    e[40] = np.nextafter(L.DESCEND_BUDGET, 1.0)
+    phases, states = hold(e, np.full(n, L.FINAL_HEIGHT + L.HEIGHT_TOLERANCE), None,
+                          dwell_from=0.0)
+    assert states[39].dwell_from == 0.0 and states[40].dwell_from is None
+    assert (phases.index(Phase.FINAL_DESCENT) - 1 - 41) * T == L.HOLD_DWELL
+
+
+@pytest.mark.parametrize("phase, budget, h", [
+    (Phase.FINAL_DESCENT, L.ABORT_BUDGET, 0.1), (Phase.DESCEND, L.HOLD_BUDGET, MID),
+    (Phase.DESCEND, L.HOLD_BUDGET, L.FINAL_HEIGHT)])
+def test_a_growing_covariance_alone_aborts(phase, budget, h):
     # A perfect error but an estimate gone uncertain (e.g. Vicon dropouts): abort.
-    s = L.SupervisorState(Phase.FINAL_DESCENT, 0.0)
-    sigma = L.ABORT_BUDGET / L.SIGMAS
-    s1, _ = L.step(s, obs(0.1, 0.0, 0.2, var=(sigma * INSIDE) ** 2))
-    s2, cmd = L.step(s, obs(0.1, 0.0, 0.2, var=(sigma * OUTSIDE) ** 2))
-    assert s1.phase is Phase.FINAL_DESCENT and s2.phase is Phase.ABORT and cmd.h_ref > 0
+    s = L.SupervisorState(phase, 0.0)
+    sigma = budget / L.SIGMAS
+    s1, _ = L.step(s, obs(0.1, 0.0, h, var=(sigma * INSIDE) ** 2))
+    s2, cmd = L.step(s, obs(0.1, 0.0, h, var=(sigma * OUTSIDE) ** 2))
+    assert s1.phase is phase and s2.phase is Phase.ABORT and cmd.h_ref > 0
+    assert s2.aborts == 1 and s1.aborts == 0
 
 
 def test_no_phase_is_ever_skipped_and_step_is_pure():
@@ -181,7 +286,8 @@ def test_no_phase_is_ever_skipped_and_step_is_pure():
     state = L.start(0.0)
     for k in range(3000):
         o = L.Observation(k * T, rng.normal(0, 0.05, 2), np.eye(2) * PF,
-                          rng.uniform(-0.05, 1.0), 0.0, bool(rng.random() < 0.2))
+                          rng.uniform(-0.05, 1.0), 0.0, bool(rng.random() < 0.2),
+                          rng.choice(EDGE_W))
         before = state
         state, _ = L.step(state, o)
         assert before.phase is state.phase or (before.phase, state.phase) in edges
@@ -202,6 +308,13 @@ def test_no_phase_is_ever_skipped_and_step_is_pure():
     lambda: L.Observation(-1.0, (0.0, 0.0), np.eye(2), 1.0),
     lambda: L.Observation(0.0, (0.0, 0.0), np.eye(2), float("nan")),
     lambda: L.Observation(0.0, (0.0, 0.0), np.eye(2), 1.0, contact="yes"),
+    lambda: L.Observation(0.0, (0.0, 0.0), np.eye(2), 1.0, window=-1.0),
+    lambda: L.Observation(0.0, (0.0, 0.0), np.eye(2), 1.0, window=-math.inf),
+    lambda: L.Observation(0.0, (0.0, 0.0), np.eye(2), 1.0, window=float("nan")),
+    lambda: L.Observation(0.0, (0.0, 0.0), np.eye(2), 1.0, window="long"),
+    lambda: L.Observation(0.0, (0.0, 0.0), np.eye(2), 1.0, window=True),
+    lambda: L.Observation(0.0, (0.0, 0.0), np.eye(2), 1.0, window=None),
+    lambda: L.Observation(0.0, (0.0, 0.0), np.eye(2), 1.0, window=np.array([1.0])),
     lambda: L.start(0.0, Phase.DESCEND),
     lambda: L.step("take-off", L.Observation(0.0, (0, 0), np.eye(2), 1.0)),
     lambda: L.step(L.start(5.0), L.Observation(1.0, (0, 0), np.eye(2), 1.0)),
@@ -209,6 +322,16 @@ def test_no_phase_is_ever_skipped_and_step_is_pure():
 def test_supervisor_refuses_bad_input(make):
     with pytest.raises(L.LandingError):
         make()
+
+
+def test_the_window_is_a_float_and_infinite_by_default():
+    o = L.Observation(0.0, (0.0, 0.0), np.eye(2), 1.0)
+    assert o.window == math.inf
+    for w, expected in ((2, 2.0), (np.int64(0), 0.0), (np.float32(1.5), 1.5), (math.inf,) * 2):
+        o = L.Observation(0.0, (0.0, 0.0), np.eye(2), 1.0, window=w)
+        assert type(o.window) is float and o.window == expected
+    with pytest.raises(L.LandingError, match="window must be a time >= 0 s"):
+        L.Observation(0.0, (0.0, 0.0), np.eye(2), 1.0, window=-0.5)
 
 
 # ---- Success rate ------------------------------------------------------------------------
@@ -252,12 +375,27 @@ EDGES = {(Phase.TAKE_OFF, Phase.TRACK), (Phase.TRACK, Phase.ALIGN), (Phase.ALIGN
          (Phase.FINAL_DESCENT, Phase.TOUCHDOWN), (Phase.TOUCHDOWN, Phase.FINAL_DESCENT),
          (Phase.TOUCHDOWN, Phase.MOTORS_OFF), (Phase.ABORT, Phase.TRACK)}
 EVENTS = {"dwell starts", "dwell starts entering align", "dwell resets", "motors off stays",
-          "second abort"}
+          "second abort", "hold dwell start", "hold dwell reset", "hold waits for the window",
+          "final descent at the window's threshold"}
 
 
-def events(a, b):
-    """What one scalar step from `a` to `b` did: its edge and the dwell/abort events."""
+def events(a, b, o):
+    """What one scalar step from `a` to `b` on observation `o` did: its edge and the
+    dwell/abort events."""
     out = {(a.phase, b.phase)} if a.phase is not b.phase else set()
+    if a.phase is b.phase is Phase.DESCEND:
+        if a.dwell_from is None and b.dwell_from is not None:
+            out.add("hold dwell start")
+        if a.dwell_from is not None and b.dwell_from is None:
+            out.add("hold dwell reset")
+        if (b.dwell_from is not None and o.t - b.dwell_from >= L.HOLD_DWELL
+                and o.h <= L.FINAL_HEIGHT + L.HEIGHT_TOLERANCE
+                and L.margin(o) <= L.DESCEND_BUDGET):
+            assert o.window < L.FINAL_WINDOW                 # the one reason left to wait
+            out.add("hold waits for the window")
+    if (a.phase, b.phase) == (Phase.DESCEND, Phase.FINAL_DESCENT) and \
+            o.window == L.FINAL_WINDOW:
+        out.add("final descent at the window's threshold")
     if b.phase is Phase.ALIGN and b.dwell_from is not None:
         if a.phase is Phase.TRACK:
             out.add("dwell starts entering align")
@@ -275,19 +413,22 @@ def events(a, b):
 def both(batch, n, observe, dt=T):
     """Step `batch` n times with `step_batch` and each run with `step` on the same
     observations, asserting equal states and commands at every sample; `observe(k, cmd)`
-    gives error (B, 2), covariance (B, 2, 2), h (B,), contact (B,). Returns the events."""
+    gives error (B, 2), covariance (B, 2, 2), h (B,), contact (B,) and window (B,) or one
+    number. Returns the events."""
     runs = [batch.run(i) for i in range(len(batch))]
     seen, cmd = set(), None
     for k in range(n):
         t = k * dt
-        err, P, h, c = observe(k, cmd)
-        batch, cmd = L.step_batch(batch, t, err, L.principal_sigma(P), h, c)
+        err, P, h, c, w = observe(k, cmd)
+        batch, cmd = L.step_batch(batch, t, err, L.principal_sigma(P), h, c, w)
+        w = np.broadcast_to(w, len(runs))
         for i, before in enumerate(runs):
-            runs[i], one = L.step(before, L.Observation(t, err[i], P[i], h[i], 0.0, bool(c[i])))
+            o = L.Observation(t, err[i], P[i], h[i], 0.0, bool(c[i]), w[i])
+            runs[i], one = L.step(before, o)
             assert batch.run(i) == runs[i], (k, i)
             assert (cmd.h_ref[i], cmd.rate[i], cmd.track[i], cmd.motors[i]) == \
                 (one.h_ref, one.rate, one.track, one.motors), (k, i)
-            seen |= events(before, runs[i])
+            seen |= events(before, runs[i], o)
     return seen
 
 
@@ -300,43 +441,50 @@ def in_phases(phases, t=0.0, dwell_from=np.nan):
 def scripted():
     """The scalar tests' scripts side by side, a touchdown that bounces once, an error
     that leaves the align gate and comes back, and a final descent that aborts, climbs
-    back, aligns, descends and aborts again. Together they visit every edge and event."""
+    back, aligns, descends (tolerating an error the final descent would abort on) and
+    aborts again. Together they visit every edge and event."""
     e1, h1, c1 = landing_script()
     n = len(e1)
     t = np.arange(n) * T
-    e2 = np.where(t < 1.0, 0.01, np.minimum(0.01 + 0.2 * (t - 1.0), 0.2))
-    e2 = np.where(t > 2.5, 0.01, e2)
-    h2 = np.where(t < 2.0, 0.8, np.minimum(0.8 + 0.5 * (t - 2.0), L.TRACK_HEIGHT))
+    e2, h2 = (np.concatenate([a, np.full(n - len(a), a[-1])]) for a in abort_script())
+    e7, h7, w7 = hold_script(n)
     e3 = np.full(n, 0.01)
     e3[int(L.DWELL / T) // 3] = L.DESCEND_BUDGET * 1.01
     h3 = np.full(n, L.TRACK_HEIGHT)
     c4 = (t > 0.5) & ~((t > 0.6) & (t < 0.7))                # touch, lift off, settle
     e5 = np.where((t > 1.0) & (t < 1.5), 0.2, 0.01)
-    e6 = np.where(((t > 0.5) & (t < 0.6)) | ((t > 6) & (t < 6.1)), 0.2, 0.01)
-    never = np.zeros(n, bool)
-    cols = [(e1, h1, c1, Phase.TAKE_OFF), (e2, h2, never, Phase.DESCEND),
-            (e3, h3, never, Phase.ALIGN), (np.full(n, 0.01), np.where(c4, 0, 0.1), c4,
-                                           Phase.FINAL_DESCENT),
-            (e5, h3, never, Phase.ALIGN), (e6, h3, never, Phase.FINAL_DESCENT)]
-    E_, H, C = (np.stack([col[j] for col in cols], 1) for j in range(3))
+    between = (L.ABORT_BUDGET + L.HOLD_BUDGET) / 2           # aborts final descent only
+    e6 = np.select([(t > 0.5) & (t < 0.6), (t > 4) & (t < 4.1), (t > 6) & (t < 6.1)],
+                   [between, between, 1.5 * L.HOLD_BUDGET], 0.01)
+    never, inf = np.zeros(n, bool), np.full(n, math.inf)
+    cols = [(e1, h1, c1, inf, Phase.TAKE_OFF), (e2, h2, never, inf, Phase.DESCEND),
+            (e3, h3, never, inf, Phase.ALIGN),
+            (np.full(n, 0.01), np.where(c4, 0, 0.1), c4, inf, Phase.FINAL_DESCENT),
+            (e5, h3, never, inf, Phase.ALIGN), (e6, h3, never, inf, Phase.FINAL_DESCENT),
+            (e7, h7, never, w7, Phase.DESCEND)]
+    E_, H, C, W = (np.stack([col[j] for col in cols], 1) for j in range(4))
 
     def observe(k, cmd):
         err = np.stack([E_[k], np.zeros(len(cols))], 1)
-        return err, np.broadcast_to(np.eye(2) * PF, (len(cols), 2, 2)), H[k], C[k]
-    return in_phases([col[3] for col in cols]), n, observe
+        return err, np.broadcast_to(np.eye(2) * PF, (len(cols), 2, 2)), H[k], C[k], W[k]
+    return in_phases([col[-1] for col in cols]), n, observe
 
 
 #: Errors [m] and heights [m] exactly at each threshold and one float beyond it.
-EDGE_E = [x for b in (L.ALIGN_GATE, L.DESCEND_BUDGET, L.ABORT_BUDGET)
+EDGE_E = [x for b in (L.ALIGN_GATE, L.DESCEND_BUDGET, L.ABORT_BUDGET, L.HOLD_BUDGET)
           for x in (b, np.nextafter(b, 1.0))]
 EDGE_H = [x for b in (L.TRACK_HEIGHT - L.HEIGHT_TOLERANCE, L.FINAL_HEIGHT + L.HEIGHT_TOLERANCE)
           for x in (b, np.nextafter(b, 1.0), np.nextafter(b, -1.0))]
+#: Windows [s]: none, exactly at `FINAL_WINDOW` and one float either side, long, endless.
+EDGE_W = [0.0, L.FINAL_WINDOW / 2, np.nextafter(L.FINAL_WINDOW, 0.0), L.FINAL_WINDOW,
+          np.nextafter(L.FINAL_WINDOW, math.inf), 4 * L.FINAL_WINDOW, math.inf]
 
 
 def random_walks(seed, B=24, n=1500):
-    """Open loop: any start phase, errors, covariances, heights and contact at random, a
-    tenth of the errors and heights exactly at a threshold (covariance 0 there, so the
-    margin is the error exactly)."""
+    """Open loop: any start phase, errors, covariances, heights, contact and windows at
+    random, a tenth of the errors and heights and half the windows exactly at a threshold
+    (covariance 0 there, so the margin is the error exactly); every fifth sample one
+    window for all runs."""
     rng = np.random.default_rng(seed)
     batch = in_phases(rng.choice(list(Phase), B), dwell_from=np.where(
         rng.random(B) < 0.3, 0.0, np.nan))
@@ -349,30 +497,42 @@ def random_walks(seed, B=24, n=1500):
         P[edge] = 0.0
         h = rng.uniform(-0.05, 1.0, B)
         h = np.where(rng.random(B) < 0.1, rng.choice(EDGE_H, B), h)
-        return err, P, h, rng.random(B) < 0.2
+        if k % 5 == 0:
+            w = float(rng.choice(EDGE_W))
+        else:
+            w = np.where(rng.random(B) < 0.5, rng.choice(EDGE_W, B),
+                         rng.uniform(0, 2 * L.FINAL_WINDOW, B))
+        return err, P, h, rng.random(B) < 0.2, w
     return batch, n, observe
 
 
 def flights(seed, B=24, n=2000):
     """Closed loop: the height follows the batch's command at its rate, the tracking error
-    wanders with gusts, the covariance grows in Vicon dropouts, the skids bounce."""
+    wanders with gusts (some beyond the hold budget), the covariance grows in Vicon
+    dropouts, the skids bounce, and the platform runs straight for a random time before
+    it turns (the window counts down; now and then it is reported exactly at
+    `FINAL_WINDOW` or one float short)."""
     rng = np.random.default_rng(seed)
     h = np.zeros(B)
     x = np.zeros((B, 2))
     scale = rng.choice([0.003, 0.01, 0.02], B)[:, None]
     var = np.full(B, PF)
+    left = rng.uniform(0, 4 * L.FINAL_WINDOW, B)
 
     def observe(k, cmd):
-        nonlocal h, x, var
+        nonlocal h, x, var, left
         if cmd is not None:
             step_h = np.clip(cmd.h_ref - h, -cmd.rate * T, cmd.rate * T)
             h = np.maximum(h + np.where(cmd.motors, step_h + rng.normal(0, 0.002, B), 0), 0)
         x = 0.98 * x + rng.normal(0, 1, (B, 2)) * scale * 0.3
         gust = rng.random(B) < 0.002
-        x[gust] += 0.15
+        x[gust] += rng.choice([0.15, 1.2 * L.HOLD_BUDGET], gust.sum())[:, None]
         var = np.where(rng.random(B) < 0.002, 50 * PF, np.maximum(0.97 * var, PF))
         contact = (h <= 0.005) & (rng.random(B) > 0.05)
-        return x.copy(), np.eye(2) * var[:, None, None], h.copy(), contact
+        left = np.where(left <= 0, rng.uniform(0, 4 * L.FINAL_WINDOW, B), left - T)
+        edge = rng.random(B) < 0.05
+        w = np.where(edge, rng.choice(EDGE_W[2:4], B), np.maximum(left, 0.0))
+        return x.copy(), np.eye(2) * var[:, None, None], h.copy(), contact, w
     return L.start_batch(B, 0.0), n, observe
 
 
@@ -386,45 +546,64 @@ def test_step_batch_is_step_run_by_run():
     assert {e for e in seen if isinstance(e, tuple)} <= EDGES   # and nothing else happens
 
 
-GATE, BUDGET, ABORT = L.ALIGN_GATE, L.DESCEND_BUDGET, L.ABORT_BUDGET
+GATE, BUDGET, ABORT, HOLD = L.ALIGN_GATE, L.DESCEND_BUDGET, L.ABORT_BUDGET, L.HOLD_BUDGET
 UP, LOW, HIGH = L.TRACK_HEIGHT - L.HEIGHT_TOLERANCE, L.FINAL_HEIGHT + L.HEIGHT_TOLERANCE, 1.0
-DW, ST = L.DWELL, L.TOUCHDOWN_SETTLE
+DW, HD, ST, FW, INF = L.DWELL, L.HOLD_DWELL, L.TOUCHDOWN_SETTLE, L.FINAL_WINDOW, math.inf
 
 
 def beyond(b, direction=1.0):
     return float(np.nextafter(b, direction))
 
 
-@pytest.mark.parametrize("phase, dwell_from, t, e, h, contact, expected", [
-    (Phase.TAKE_OFF, None, 1.0, 0.3, UP, False, Phase.TRACK),
-    (Phase.TAKE_OFF, None, 1.0, 0.3, beyond(UP, 0), False, Phase.TAKE_OFF),
-    (Phase.TRACK, None, 1.0, GATE, HIGH, False, Phase.ALIGN),
-    (Phase.TRACK, None, 1.0, beyond(GATE), HIGH, False, Phase.TRACK),
-    (Phase.ALIGN, None, 1.0, beyond(GATE), HIGH, False, Phase.TRACK),
-    (Phase.ALIGN, 0.0, DW, BUDGET, HIGH, False, Phase.DESCEND),
-    (Phase.ALIGN, 0.0, beyond(DW, 0), BUDGET, HIGH, False, Phase.ALIGN),
-    (Phase.ALIGN, 0.0, DW, beyond(BUDGET), HIGH, False, Phase.ALIGN),
-    (Phase.DESCEND, None, 1.0, ABORT, HIGH, False, Phase.DESCEND),
-    (Phase.DESCEND, None, 1.0, beyond(ABORT), LOW, False, Phase.ABORT),
-    (Phase.DESCEND, None, 1.0, 0.0, LOW, False, Phase.FINAL_DESCENT),
-    (Phase.DESCEND, None, 1.0, 0.0, beyond(LOW), False, Phase.DESCEND),
-    (Phase.FINAL_DESCENT, None, 1.0, beyond(ABORT), 0.0, True, Phase.ABORT),
-    (Phase.TOUCHDOWN, None, ST, 0.0, 0.0, True, Phase.MOTORS_OFF),
-    (Phase.TOUCHDOWN, None, beyond(ST, 0), 0.0, 0.0, True, Phase.TOUCHDOWN),
-    (Phase.MOTORS_OFF, None, 1.0, 1.0, 1.0, False, Phase.MOTORS_OFF),
+@pytest.mark.parametrize("phase, dwell_from, t, e, h, contact, window, expected, dwell", [
+    (Phase.TAKE_OFF, None, 1.0, 0.3, UP, False, INF, Phase.TRACK, None),
+    (Phase.TAKE_OFF, None, 1.0, 0.3, beyond(UP, 0), False, INF, Phase.TAKE_OFF, None),
+    (Phase.TRACK, None, 1.0, GATE, HIGH, False, INF, Phase.ALIGN, None),
+    (Phase.TRACK, None, 1.0, BUDGET, HIGH, False, INF, Phase.ALIGN, 1.0),
+    (Phase.TRACK, None, 1.0, beyond(GATE), HIGH, False, INF, Phase.TRACK, None),
+    (Phase.ALIGN, None, 1.0, beyond(GATE), HIGH, False, INF, Phase.TRACK, None),
+    (Phase.ALIGN, 0.0, DW, BUDGET, HIGH, False, INF, Phase.DESCEND, None),
+    (Phase.ALIGN, 0.0, beyond(DW, 0), BUDGET, HIGH, False, INF, Phase.ALIGN, 0.0),
+    (Phase.ALIGN, 0.0, DW, beyond(BUDGET), HIGH, False, INF, Phase.ALIGN, None),
+    # Descend: aborts beyond the hold budget only, above the hold band and in it.
+    (Phase.DESCEND, None, 1.0, ABORT, HIGH, False, INF, Phase.DESCEND, None),
+    (Phase.DESCEND, None, 1.0, HOLD, HIGH, False, INF, Phase.DESCEND, None),
+    (Phase.DESCEND, None, 1.0, beyond(HOLD), HIGH, False, INF, Phase.ABORT, None),
+    (Phase.DESCEND, 0.0, 1.0, HOLD, LOW, False, INF, Phase.DESCEND, None),
+    (Phase.DESCEND, 0.0, HD, beyond(HOLD), LOW, False, FW, Phase.ABORT, None),
+    # The hold: its dwell starts, completes and resets at the budget; the window gate.
+    (Phase.DESCEND, None, HD, BUDGET, LOW, False, INF, Phase.DESCEND, HD),
+    (Phase.DESCEND, 0.0, HD, BUDGET, LOW, False, FW, Phase.FINAL_DESCENT, None),
+    (Phase.DESCEND, 0.0, beyond(HD, 0), 0.0, LOW, False, FW, Phase.DESCEND, 0.0),
+    (Phase.DESCEND, 0.0, HD, beyond(BUDGET), LOW, False, FW, Phase.DESCEND, None),
+    (Phase.DESCEND, 0.0, HD, 0.0, LOW, False, beyond(FW, 0), Phase.DESCEND, 0.0),
+    (Phase.DESCEND, 0.0, HD, 0.0, LOW, False, INF, Phase.FINAL_DESCENT, None),
+    (Phase.DESCEND, 0.0, HD, 0.0, beyond(LOW), False, FW, Phase.DESCEND, 0.0),
+    (Phase.DESCEND, None, HD, 0.0, beyond(LOW), False, FW, Phase.DESCEND, None),
+    (Phase.FINAL_DESCENT, None, 1.0, ABORT, 0.1, False, INF, Phase.FINAL_DESCENT, None),
+    (Phase.FINAL_DESCENT, None, 1.0, beyond(ABORT), 0.0, True, INF, Phase.ABORT, None),
+    (Phase.TOUCHDOWN, None, ST, 0.0, 0.0, True, INF, Phase.MOTORS_OFF, None),
+    (Phase.TOUCHDOWN, None, beyond(ST, 0), 0.0, 0.0, True, INF, Phase.TOUCHDOWN, None),
+    (Phase.MOTORS_OFF, None, 1.0, 1.0, 1.0, False, 0.0, Phase.MOTORS_OFF, None),
 ])
 def test_step_batch_at_each_threshold_is_inclusive_like_step(phase, dwell_from, t, e, h,
-                                                             contact, expected):
+                                                             contact, window, expected,
+                                                             dwell):
     # Phase entered at 0 s; covariance 0, so the margin is the error exactly.
     one, cmd1 = L.step(L.SupervisorState(phase, 0.0, dwell_from),
-                       L.Observation(t, (e, 0.0), np.zeros((2, 2)), h, 0.0, contact))
+                       L.Observation(t, (e, 0.0), np.zeros((2, 2)), h, 0.0, contact, window))
+    assert one.phase is expected and one.dwell_from == dwell
+    assert one.since == (0.0 if expected is phase else t)
     batch = L.SupervisorBatch([L.PHASES.index(phase)], [0.0],
                               [np.nan if dwell_from is None else dwell_from], [0])
-    new, cmd = L.step_batch(batch, t, [[e, 0.0]], 0.0, [h], np.array([contact]))
-    assert one.phase is expected and new.run(0) == one
-    assert (cmd.h_ref[0], cmd.rate[0], cmd.track[0], cmd.motors[0]) == \
-        (cmd1.h_ref, cmd1.rate, cmd1.track, cmd1.motors)
-    assert new.aborts[0] == (expected is Phase.ABORT)
+    args = (batch, t, [[e, 0.0]], 0.0, [h], np.array([contact]))
+    # The window as one per run, as one for all, and (when endless) left out.
+    for new, cmd in [L.step_batch(*args, [window]), L.step_batch(*args, window)] + (
+            [L.step_batch(*args)] if window == INF else []):
+        assert new.run(0) == one
+        assert (cmd.h_ref[0], cmd.rate[0], cmd.track[0], cmd.motors[0]) == \
+            (cmd1.h_ref, cmd1.rate, cmd1.track, cmd1.motors)
+        assert new.aborts[0] == (expected is Phase.ABORT)
 
 
 def test_batch_codes_margin_and_purity():
