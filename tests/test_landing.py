@@ -481,28 +481,40 @@ EDGE_W = [0.0, L.FINAL_WINDOW / 2, np.nextafter(L.FINAL_WINDOW, 0.0), L.FINAL_WI
 
 
 def random_walks(seed, B=24, n=1500):
-    """Open loop: any start phase, errors, covariances, heights, contact and windows at
-    random, a tenth of the errors and heights and half the windows exactly at a threshold
-    (covariance 0 there, so the margin is the error exactly); every fifth sample one
-    window for all runs."""
+    """Open loop: any start phase, errors, covariances, heights and contact (each held for
+    a while) and windows at random, a tenth of the errors and heights and half the windows
+    exactly at a threshold (covariance 0 there, so the margin is the error exactly; a
+    quiet run's errors stay inside the descend budget); every fifth sample one window for
+    all runs."""
     rng = np.random.default_rng(seed)
     batch = in_phases(rng.choice(list(Phase), B), dwell_from=np.where(
         rng.random(B) < 0.3, 0.0, np.nan))
+    h = rng.uniform(-0.05, 1.0, B)
+    quiet = rng.random(B) < 0.5
+    contact = rng.random(B) < 0.2
 
     def observe(k, cmd):
-        err = rng.normal(0, rng.choice([0.01, 0.05, 0.1]), (B, 2))
+        nonlocal h, quiet, contact
+        # Quiet runs (a regime that persists for a while) keep the margin inside the
+        # budget, at most exactly at it, so that dwells and holds complete.
+        quiet = quiet ^ (rng.random(B) < 0.01)
+        scale = np.where(quiet, 0.003, rng.choice([0.01, 0.05, 0.1]))[:, None]
+        err = rng.normal(0, 1, (B, 2)) * scale
         P = np.eye(2) * rng.choice([0.0, PF, 4 * PF]) * rng.uniform(0.5, 1.5, (B, 1, 1))
         edge = rng.random(B) < 0.1
-        err[edge] = np.stack([rng.choice(EDGE_E, edge.sum()), np.zeros(edge.sum())], 1)
+        at = np.where(quiet[edge], L.DESCEND_BUDGET, rng.choice(EDGE_E, edge.sum()))
+        err[edge] = np.stack([at, np.zeros(edge.sum())], 1)
         P[edge] = 0.0
-        h = rng.uniform(-0.05, 1.0, B)
+        # A height persists for a while, so that holds and dwells can complete.
+        h = np.where(rng.random(B) < 0.05, rng.uniform(-0.05, 1.0, B), h)
         h = np.where(rng.random(B) < 0.1, rng.choice(EDGE_H, B), h)
         if k % 5 == 0:
             w = float(rng.choice(EDGE_W))
         else:
             w = np.where(rng.random(B) < 0.5, rng.choice(EDGE_W, B),
                          rng.uniform(0, 2 * L.FINAL_WINDOW, B))
-        return err, P, h, rng.random(B) < 0.2, w
+        contact = contact ^ (rng.random(B) < 0.1)            # touches for a while
+        return err, P, h, contact.copy(), w
     return batch, n, observe
 
 
@@ -540,10 +552,13 @@ def test_step_batch_is_step_run_by_run():
     seen = both(*scripted())
     missing = (EDGES | EVENTS) - seen
     assert not missing, f"the scripts do not visit {missing}"
+    random = set()
     for seed in range(2):
-        seen |= both(*random_walks(seed, B=16, n=800))
-        seen |= both(*flights(seed, B=16, n=1200))
-    assert {e for e in seen if isinstance(e, tuple)} <= EDGES   # and nothing else happens
+        random |= both(*random_walks(seed, B=16, n=800))
+        random |= both(*flights(seed, B=16, n=1200))
+    missing = (EDGES | EVENTS) - random
+    assert not missing, f"the random sequences do not visit {missing}"
+    assert {e for e in random if isinstance(e, tuple)} <= EDGES  # and nothing else happens
 
 
 GATE, BUDGET, ABORT, HOLD = L.ALIGN_GATE, L.DESCEND_BUDGET, L.ABORT_BUDGET, L.HOLD_BUDGET
@@ -619,7 +634,8 @@ def test_batch_codes_margin_and_purity():
     assert m.tolist() == [L.margin(L.Observation(0, e, p, 1.0)) for e, p in zip(err, P)]
     assert m[0] == pytest.approx(0.05 + L.SIGMAS * 0.02, abs=1e-15)
     assert L.margin_batch(err, 0.0).tolist() == [0.05, 0.0, 0.5]
-    args = [err, sigma, np.array([0.0, 0.5, 1.0]), np.array([True, False, False])]
+    args = [err, sigma, np.array([0.0, 0.5, 1.0]), np.array([True, False, False]),
+            np.array([0.0, L.FINAL_WINDOW, math.inf])]
     copies = [a.copy() for a in args]
     new, cmd = L.step_batch(s, 2.0, *args)
     for a, c in zip(args, copies):
@@ -659,6 +675,14 @@ def nan_at(name, i=1):
     (with_("sigma", np.inf), "sigma must be finite, got NaN or inf"),
     (nan_at("h", 2), "h must be finite, got NaN or inf (run(s) [2]"),
     (with_("contact", np.zeros(3)), "bool"), (with_("contact", np.zeros(2, bool)), "(3,)"),
+    (with_("window", -1.0), "window must be a time >= 0 s"),
+    (with_("window", -math.inf), "window must be a time >= 0 s"),
+    (with_("window", np.array([1.0, -0.1, 1.0])), "window must be a time >= 0 s"),
+    (with_("window", float("nan")), "window must be a time >= 0 s"),
+    (with_("window", np.array([1.0, np.nan, math.inf])), "window must be a time >= 0 s"),
+    (with_("window", np.ones(2)), "one or (3,), got shape (2,)"),
+    (with_("window", np.ones((3, 1))), "one or (3,), got shape (3, 1)"),
+    (with_("window", np.ones(0)), "one or (3,), got shape (0,)"),
 ])
 def test_step_batch_refuses_bad_input(kw, words):
     with pytest.raises(L.LandingError) as info:
