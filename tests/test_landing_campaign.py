@@ -14,6 +14,7 @@ from quadmodel.model import ground_effect
 from quadmodel.model.parameters import Parameters
 from quadmodel.simulation import landing
 from quadmodel.simulation import landing_campaign as lc
+from quadmodel.simulation.surface import Surface
 
 SHORT = lc.LandingSetup(duration=4.0)
 
@@ -33,7 +34,7 @@ def test_hubs_and_ground_load_are_ground_effect_s():
     x[:, 3:6] = rng.uniform(-0.2, 0.2, (B, 3))
     pad = rng.uniform(-0.1, 0.1, (B, 2))
     p = Parameters()
-    surface = lc._Surface(p, "cheeseman_bennett")
+    surface = Surface(p, "cheeseman_bennett")
     pose = surface.pose(x, pad)
     np.testing.assert_allclose(pose.hubs, ground_effect.rotor_positions(
         x[:, :3], x[:, 3:6], p.arm_length), atol=1e-12)
@@ -51,7 +52,7 @@ def test_hubs_and_ground_load_are_ground_effect_s():
 
 def test_contact_is_the_skids_on_the_pad_or_a_crash_beside_it():
     p = Parameters()
-    surface = lc._Surface(p, "cheeseman_bennett")
+    surface = Surface(p, "cheeseman_bennett")
     x = np.zeros((3, 15))
     z_touch = -(p.platform_height + p.skid_drop)
     x[0, 2] = z_touch + 1e-3                    # over the pad, just touching

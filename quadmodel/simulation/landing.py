@@ -16,7 +16,8 @@ makes that explicit:
   It moves at most one phase per call, so no phase is ever skipped. It descends only when
   the horizontal tracking error *and* its uncertainty (the platform estimator's covariance,
   e.g. the position block of `estimators.steady_state_gain(model).Pf`) stay inside a
-  budget for `DWELL` seconds, and aborts when they grow beyond a wider one.
+  budget for `DWELL` seconds, holds out of ground effect until they have again and the
+  platform is predicted to run straight long enough, and aborts beyond wider budgets.
 * `step_batch` is `step` over B runs at once (`SupervisorBatch`, `BatchCommand`,
   `start_batch`, `margin_batch`; phases as int8 codes into `PHASES`): the same transitions
   with numpy masks, tested against `step` run by run.
@@ -26,12 +27,8 @@ makes that explicit:
 * `success_rate` gives the fraction of successful landings with its Wilson 95 % interval
   (``scipy.stats.binomtest(...).proportion_ci(method="wilson")``).
 
-**Not wired yet:** the simulator (`simulate`) does not call `step` and has no contact
-model that yields the touchdown state `judge_touchdown` needs; this module is the
-supervisor's and the judge's logic alone, tested on scripted observations. The batched
-form exists for the Monte Carlo (1000 landings x 6000 samples, about 60 us per
-`step_batch` call at B = 1000); its loop, `landing_campaign`, is being written to call
-`step_batch` once per sample for all runs.
+The Monte Carlo (`landing_campaign`) calls `step_batch` once per sample for all runs
+(about 60 us at B = 1000) with the contact and platform estimate of its plant.
 
 Units: metres, seconds, radians. Heights are of the skids above the pad (positive up);
 ``h_dot`` is its rate (negative while descending).
@@ -54,7 +51,8 @@ __all__ = ["LandingError", "PAD_RADIUS", "MAX_VERTICAL_SPEED", "MAX_HORIZONTAL_S
            "MAX_TILT", "TIMEOUT", "ABORT_LOOP_ABORTS", "Failure", "TouchdownResult",
            "judge_touchdown", "TRACK_HEIGHT", "FINAL_HEIGHT", "HEIGHT_TOLERANCE",
            "ALIGN_GATE", "DESCEND_BUDGET", "ABORT_BUDGET", "SIGMAS", "DWELL",
-           "DESCENT_RATE", "FINAL_DESCENT_RATE", "CLIMB_RATE", "TOUCHDOWN_SETTLE", "Phase",
+           "DESCENT_RATE", "FINAL_DESCENT_RATE", "CLIMB_RATE", "TOUCHDOWN_SETTLE", "FINAL_WINDOW", "HOLD_BUDGET", "HOLD_DWELL",
+           "Phase",
            "Observation", "SupervisorState", "Command", "start", "principal_sigma",
            "margin", "step", "PHASES", "SupervisorBatch", "BatchCommand", "start_batch",
            "margin_batch", "step_batch", "SuccessRate", "success_rate"]
@@ -166,25 +164,34 @@ def judge_touchdown(offset, relative_velocity, roll: float, pitch: float, *,
 
 # ---- Supervisor thresholds (issue 12, section 3) -----------------------------------------
 
-#: [m] Tracking height of the skids above the pad: Test 8's hover height (``-Z_REF``) less
-#: the platform's top (`Parameters.platform_height`), so tracking flies as the report did.
-TRACK_HEIGHT = -Z_REF - Parameters().platform_height
-#: [m] Where the final descent starts: 4 rotor radii. Above it Cheeseman & Bennett's thrust
-#: multiplier is below 1.004 (ground effect negligible); below it the thrust and the
-#: disturbances change with height, so the descent slows down.
-FINAL_HEIGHT = 4 * Parameters().rotor_radius
+#: [m] Tracking height of the skids above the pad: Test 8's hover height of the body origin
+#: (``-Z_REF``) less the platform's top (`Parameters.platform_height`) and the skids' drop
+#: below the origin (`Parameters.skid_drop`), so tracking flies as the report did.
+TRACK_HEIGHT = -Z_REF - Parameters().platform_height - Parameters().skid_drop
+#: [m] Where the descent holds until the final descent may start: the skid height at which
+#: the rotors clear the pad by 3 rotor radii. There Cheeseman & Bennett's thrust multiplier
+#: is 1.007 (ground effect negligible against the calibrated disturbances) and the hold is
+#: above the pad's edge, so a wait there costs nothing; below it thrust and disturbances
+#: change with height.
+FINAL_HEIGHT = 3 * Parameters().rotor_radius - Parameters().skid_drop
+#: [m] Descend -> abort beyond this margin: three `PAD_RADIUS`, far from the platform. The
+#: hold at `FINAL_HEIGHT` is safe anywhere in the arena, so it waits out the errors of the
+#: platform's stops (at two radii they aborted many holds at 0.5 m/s, measured).
+HOLD_BUDGET = 3 * PAD_RADIUS
 #: [m] A height counts as reached within this (take-off and the climb after an abort).
 HEIGHT_TOLERANCE = 0.05
 #: [m] Track -> align when the tracking error is inside the pad, align -> track when it
 #: leaves it again: aligning only makes sense over the pad.
 ALIGN_GATE = PAD_RADIUS
 #: [m] Align -> descend when ``|e| + SIGMAS sigma`` (the `margin`) stays below this for
-#: `DWELL`: a third of `PAD_RADIUS`, leaving two thirds for what the descent adds.
-DESCEND_BUDGET = PAD_RADIUS / 3
-#: [m] Descend or final descent -> abort when the margin grows beyond this: two thirds of
-#: `PAD_RADIUS`. The gap to `DESCEND_BUDGET` is the hysteresis that keeps the supervisor
-#: from chattering between descending and aborting.
-ABORT_BUDGET = 2 * PAD_RADIUS / 3
+#: `DWELL`, and descend -> final descent when it has stayed ``<=`` it for `HOLD_DWELL` at
+#: the hold: half of `PAD_RADIUS`,
+#: leaving the other half for what the final descent adds.
+DESCEND_BUDGET = PAD_RADIUS / 2
+#: [m] Final descent -> abort beyond this margin: `PAD_RADIUS`, where a touchdown would miss
+#: the pad (at two thirds of it the error's own fluctuation aborted more final descents than
+#: it saved, measured); the gap to `DESCEND_BUDGET` is the hysteresis.
+ABORT_BUDGET = PAD_RADIUS
 #: The margin counts this many standard deviations of the estimate: 3 sigma (a Gaussian
 #: error stays inside it 99.7 % of the time per axis).
 SIGMAS = 3.0
@@ -192,16 +199,26 @@ SIGMAS = 3.0
 #: periods of the lateral loop's slowest tracking oscillation (ch. 14), so a single good
 #: sample on a swinging vehicle does not start a descent.
 DWELL = 2.0
+#: [s] How long the margin must stay inside `DESCEND_BUDGET` at the hold before the final
+#: descent: the error passes through small values within half a second of a platform's
+#: restart and grows again (measured in the landing Monte Carlo).
+HOLD_DWELL = 1.0
 #: [m/s] Commanded descent rate above `FINAL_HEIGHT` (out of ground effect).
 DESCENT_RATE = 0.3
-#: [m/s] Commanded rate of the final descent: half of `MAX_VERTICAL_SPEED`, margin for the
-#: ground-effect and pad-motion disturbances at contact.
-FINAL_DESCENT_RATE = MAX_VERTICAL_SPEED / 2
+#: [m/s] Final descent rate: 70 % of `MAX_VERTICAL_SPEED` (30 % margin for the height loop's
+#: overshoot and the disturbances at contact); it must fit between two platform stops
+#: (`FINAL_WINDOW`): at half the limit the 0.5 m/s Monte Carlo timed out far more often.
+FINAL_DESCENT_RATE = 0.7 * MAX_VERTICAL_SPEED
 #: [m/s] Climb rate of take-off and of the climb back after an abort.
 CLIMB_RATE = 0.3
 #: [s] Touchdown -> motors off after the skids have been in contact this long: the
 #: vehicle has settled and will not bounce off.
 TOUCHDOWN_SETTLE = 0.2
+#: [s] Descend -> final descent only when the platform should keep its motion this long
+#: (`Observation.window`): twice the ramp from `FINAL_HEIGHT` (the height loop trails a
+#: ramp) plus `TOUCHDOWN_SETTLE`. The random platform (App. A.4.2) stops and turns only at
+#: the boundary; a touchdown during a stop slides the skids or misses the pad.
+FINAL_WINDOW = 2 * FINAL_HEIGHT / FINAL_DESCENT_RATE + TOUCHDOWN_SETTLE
 
 
 class Phase(enum.Enum):
@@ -222,8 +239,11 @@ class Observation:
     """What the supervisor sees at time `t` [s]: the horizontal tracking error `error` (2,)
     [m] (platform estimate minus vehicle), its covariance `covariance` (2, 2) [m^2] (e.g.
     ``Pf[0, 0]`` of `estimators.steady_state_gain` on each axis), the skids' height `h`
-    above the pad [m], its rate `h_dot` [m/s] and whether the skids touch the pad
-    (`contact`). Checked and copied when made (read-only arrays)."""
+    above the pad [m], its rate `h_dot` [m/s], whether the skids touch the pad
+    (`contact`) and the `window` [s]: how long the platform estimate predicts the
+    platform to keep its present motion (e.g. the time its estimated position and velocity
+    take to reach the territory's boundary; inf: no change foreseen). Checked and copied
+    when made (read-only arrays)."""
 
     t: float
     error: np.ndarray
@@ -231,6 +251,7 @@ class Observation:
     h: float
     h_dot: float = 0.0
     contact: bool = False
+    window: float = math.inf
 
     def __post_init__(self):
         object.__setattr__(self, "t", _number(self.t, "t", nonnegative=True))
@@ -252,6 +273,11 @@ class Observation:
         object.__setattr__(self, "h_dot", _number(self.h_dot, "h_dot"))
         if not isinstance(self.contact, (bool, np.bool_)):
             raise LandingError(f"contact must be True or False, got {self.contact!r}")
+        if not isinstance(self.window, (int, float, np.integer, np.floating)) or \
+                isinstance(self.window, bool) or not self.window >= 0:
+            raise LandingError(f"window must be a time >= 0 s (inf: no change foreseen), got "
+                               f"{self.window!r}")
+        object.__setattr__(self, "window", float(self.window))
 
 
 @dataclass(frozen=True)
@@ -335,8 +361,10 @@ def step(state: SupervisorState, obs: Observation) -> tuple[SupervisorState, Com
     Transitions: take-off -> track at `TRACK_HEIGHT` (within `HEIGHT_TOLERANCE`);
     track -> align when ``|e| <= ALIGN_GATE``; align -> track when it leaves the gate;
     align -> descend when the `margin` has stayed ``<= DESCEND_BUDGET`` for `DWELL`;
-    descend -> final descent at `FINAL_HEIGHT` (within `HEIGHT_TOLERANCE`); descend or
-    final descent -> abort when the margin exceeds `ABORT_BUDGET`; final descent -> touchdown at contact; touchdown ->
+    descend -> final descent at `FINAL_HEIGHT` (within `HEIGHT_TOLERANCE`) once the margin
+    has stayed ``<= DESCEND_BUDGET`` for `HOLD_DWELL` there and the `window` is
+    ``>= FINAL_WINDOW`` (until then it holds there, out of ground effect); descend -> abort when the margin exceeds `HOLD_BUDGET` and final descent -> abort when it exceeds
+    `ABORT_BUDGET`; final descent -> touchdown at contact; touchdown ->
     motors off once contact has held for `TOUCHDOWN_SETTLE` (touchdown -> final descent
     if the skids lift off before); abort -> track back at `TRACK_HEIGHT`. Motors off is
     final."""
@@ -366,10 +394,18 @@ def step(state: SupervisorState, obs: Observation) -> tuple[SupervisorState, Com
             new = replace(state, dwell_from=t)
         elif t - state.dwell_from >= DWELL:
             new = _enter(state, Phase.DESCEND, t)
-    elif p in (Phase.DESCEND, Phase.FINAL_DESCENT) and m > ABORT_BUDGET:
+    elif (p is Phase.DESCEND and m > HOLD_BUDGET) or (p is Phase.FINAL_DESCENT
+                                                      and m > ABORT_BUDGET):
         new = _enter(state, Phase.ABORT, t, aborts=state.aborts + 1)
     elif p is Phase.DESCEND and obs.h <= FINAL_HEIGHT + HEIGHT_TOLERANCE:
-        new = _enter(state, Phase.FINAL_DESCENT, t)
+        # Holding: the margin must stay inside for HOLD_DWELL again, since the platform may
+        # have stopped and restarted meanwhile (a transient passes through small errors).
+        if m > DESCEND_BUDGET:
+            new = replace(state, dwell_from=None)
+        elif state.dwell_from is None:
+            new = replace(state, dwell_from=t)
+        elif t - state.dwell_from >= HOLD_DWELL and obs.window >= FINAL_WINDOW:
+            new = _enter(state, Phase.FINAL_DESCENT, t)
     elif p is Phase.FINAL_DESCENT and obs.contact:
         new = _enter(state, Phase.TOUCHDOWN, t)
     elif p is Phase.TOUCHDOWN:
@@ -481,9 +517,17 @@ def start_batch(B: int, t: float = 0.0, phase=Phase.TAKE_OFF) -> SupervisorBatch
     return SupervisorBatch(codes, np.full(B, t), np.full(B, np.nan), np.zeros(B, np.int64))
 
 
+def _floats(value, name: str) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise LandingError(f"{name} must be numbers, got {type(value).__name__} "
+                           f"{str(value)[:40]!r}") from None
+
+
 def _batch_inputs(B: int, error, sigma, h=None):
-    error = np.asarray(error, dtype=float)
-    sigma = np.asarray(sigma, dtype=float)
+    error = _floats(error, "error")
+    sigma = _floats(sigma, "sigma")
     if error.shape != (B, 2):
         raise LandingError(f"error must have shape ({B}, 2) (one row per run), got "
                            f"{error.shape}")
@@ -491,7 +535,7 @@ def _batch_inputs(B: int, error, sigma, h=None):
         raise LandingError(f"sigma must be a number or have shape ({B},), got {sigma.shape}")
     e, m = _margin(error, sigma)
     if h is not None:
-        h = np.asarray(h, dtype=float)
+        h = _floats(h, "h")
         if h.shape != (B,):
             raise LandingError(f"h must have shape ({B},) (one per run), got {h.shape}")
     # One check for error and sigma: the margin is finite only if both are.
@@ -516,13 +560,14 @@ def margin_batch(error, sigma) -> np.ndarray:
     return _frozen(_batch_inputs(error.shape[0], error, sigma)[1])
 
 
-def step_batch(state: SupervisorBatch, t: float, error, sigma, h, contact
+def step_batch(state: SupervisorBatch, t: float, error, sigma, h, contact, window=math.inf
                ) -> tuple[SupervisorBatch, BatchCommand]:
     """`step` of B runs at the common time `t` [s]: the next states and their commands.
 
     `error` (B, 2) [m] is the horizontal tracking error, `sigma` (B,) or one number [m]
     its largest principal standard deviation (`principal_sigma` of the covariance: what
-    `margin` counts), `h` (B,) [m] the skids' height, `contact` (B,) bool. Same
+    `margin` counts), `h` (B,) [m] the skids' height, `contact` (B,) bool, `window`
+    (B,) or one number [s] (`Observation.window`). Same
     transitions as `step`, each run at most one per call; pure (no argument changed)."""
     if not isinstance(state, SupervisorBatch):
         raise LandingError(f"state must be a SupervisorBatch (from start_batch()), got "
@@ -537,26 +582,36 @@ def step_batch(state: SupervisorBatch, t: float, error, sigma, h, contact
     if contact.shape != (B,) or contact.dtype != bool:
         raise LandingError(f"contact must be a ({B},) bool array, got shape {contact.shape} "
                            f"dtype {contact.dtype}")
+    window = _floats(window, "window")
+    if window.shape not in ((), (B,)):
+        raise LandingError(f"window must be a time >= 0 s, one or ({B},), got shape "
+                           f"{window.shape}")
+    if not window.min() >= 0:
+        raise LandingError("window must be a time >= 0 s (inf: no change foreseen), got "
+                           f"{'NaN' if np.isnan(window).any() else window.min()}")
     p, since, dwell = state.phase, state.since, state.dwell_from
     is_ = p == _CODES[:, None]                              # (8, B): row k is "in phase k"
     gate, inside = e <= ALIGN_GATE, m <= DESCEND_BUDGET
     at_track = h >= TRACK_HEIGHT - HEIGHT_TOLERANCE
     aligned = is_[_AL] & gate
-    aborting = (is_[_DE] | is_[_FI]) & (m > ABORT_BUDGET)
+    aborting = (is_[_DE] & (m > HOLD_BUDGET)) | (is_[_FI] & (m > ABORT_BUDGET))
     nxt = p.copy()
     # The masks follow step's elif chain; they are disjoint but for the abort, assigned
     # last because it outranks descend -> final descent and final descent -> touchdown.
     nxt[((is_[_TO] | is_[_AB]) & at_track) | (is_[_AL] & ~gate)] = _TR
     nxt[is_[_TR] & gate] = _AL
     nxt[aligned & inside & (t - dwell >= DWELL)] = _DE      # NaN (not dwelling) is False
-    nxt[(is_[_DE] & (h <= FINAL_HEIGHT + HEIGHT_TOLERANCE)) | (is_[_TD] & ~contact)] = _FI
+    holding = is_[_DE] & (h <= FINAL_HEIGHT + HEIGHT_TOLERANCE)
+    nxt[(holding & inside & (t - dwell >= HOLD_DWELL) & (window >= FINAL_WINDOW))
+        | (is_[_TD] & ~contact)] = _FI
     nxt[is_[_FI] & contact] = _TD
     nxt[is_[_TD] & contact & (t - since >= TOUCHDOWN_SETTLE)] = _MO
     nxt[aborting] = _AB
     entered = nxt != p                                      # no transition is to itself
-    dwell = np.where(entered | (aligned & ~inside), np.nan, dwell)
+    dwell = np.where(entered | ((aligned | holding) & ~inside), np.nan, dwell)
     # The dwell begins when the margin comes inside, also on the sample entering align.
-    dwell[((aligned & np.isnan(state.dwell_from)) | (is_[_TR] & gate)) & inside] = t
+    dwell[(((aligned | holding) & np.isnan(state.dwell_from)) | (is_[_TR] & gate))
+          & inside] = t
     new = _batch(nxt, np.where(entered, t, since), dwell, state.aborts + aborting)
     return new, BatchCommand(*(_frozen(v.take(nxt)) for v in _TABLE.values()))
 

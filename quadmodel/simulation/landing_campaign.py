@@ -61,10 +61,12 @@ from quadmodel.simulation.campaign import FLIGHT_VICON_VARIANCE
 from quadmodel.simulation.platform import AREA, random_path
 from quadmodel.simulation.scenarios import make_controllers
 from quadmodel.simulation.simulate import NOISE_CHUNK, Dropouts, _StackedParameters
+from quadmodel.simulation.surface import (LIFT_OFF, Surface, body_axes, earth_velocity,
+                                          rest_on_pad)
 
 __all__ = ["LandingCampaignError", "TASKS", "CONTROLLERS", "START_OFFSET", "MASS_SPREAD",
            "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns", "flight_parameters",
-           "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep", "summary",
+           "straight_window", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep", "summary",
            "figure_landing"]
 
 #: What a run flies: a landing from tracking flight, or a take-off from the pad.
@@ -193,94 +195,6 @@ class _Noise:
         return self.block[k % NOISE_CHUNK]
 
 
-def _body_axes(x):
-    """The body x, y, z axes in the earth frame (the rows of bC_e, eq. 3.4), each
-    ``(B, 3)``: what the hubs and the skids are placed with."""
-    sf, cf = np.sin(x[:, 3]), np.cos(x[:, 3])
-    st, ct_ = np.sin(x[:, 4]), np.cos(x[:, 4])
-    sp_, cp = np.sin(x[:, 5]), np.cos(x[:, 5])
-    return (np.column_stack([ct_ * cp, ct_ * sp_, -st]),
-            np.column_stack([-cf * sp_ + sf * st * cp, cf * cp + sf * st * sp_, sf * ct_]),
-            np.column_stack([sf * sp_ + cf * st * cp, -sf * cp + cf * st * sp_, cf * ct_]))
-
-
-def _earth_velocity(x):
-    """Earth-frame velocity ``eC_b v`` ``(B, 3)`` (the kernel's position derivative)."""
-    sf, cf = np.sin(x[:, 3]), np.cos(x[:, 3])
-    st, ct_ = np.sin(x[:, 4]), np.cos(x[:, 4])
-    sp_, cp = np.sin(x[:, 5]), np.cos(x[:, 5])
-    v1, v2, v3 = x[:, 6], x[:, 7], x[:, 8]
-    return np.column_stack([
-        ct_ * cp * v1 + (-cf * sp_ + sf * st * cp) * v2 + (sf * sp_ + cf * st * cp) * v3,
-        ct_ * sp_ * v1 + (cf * cp + sf * st * sp_) * v2 + (-sf * cp + cf * st * sp_) * v3,
-        -st * v1 + sf * ct_ * v2 + cf * ct_ * v3])
-
-
-class _Surface:
-    """The landing surface and the ground effect on a batch (see the module docstring)."""
-
-    def __init__(self, p: Parameters, model: str):
-        self.geo = ground_effect.rotor_geometry(p)
-        self.model, self.drop, self.gain = model, p.skid_drop, p.ge_turbulence
-        # The turbulence grows with the ground effect, by 1 + ge_turbulence at one rotor
-        # radius of clearance (`Parameters.ge_turbulence`).
-        self.k_ref = float(self._ratio(np.array([self.geo.R]))[0])
-
-    def _ratio(self, clearance):
-        g = self.geo
-        if self.model == "cheeseman_bennett":
-            return ground_effect.cheeseman_bennett(clearance, g.R)
-        return ground_effect.sanchez_cuevas(clearance, g.R, g.d, g.b, g.K_b)
-
-    def pose(self, x, pad_xy) -> "_Pose":
-        """Hubs, skid centre and what lies below them, from the true state ``(B, 15)``."""
-        g = self.geo
-        ex, ey, ez = _body_axes(x)
-        P = x[:, :3]
-        # Rotors 1-4 on +x_b, +y_b, -x_b, -y_b (eq. 3.31-3.32; `ground_effect.rotor_positions`).
-        hubs = np.stack([P + g.l * ex, P + g.l * ey, P - g.l * ex, P - g.l * ey], axis=1)
-        hub_off = np.hypot(hubs[..., 0] - pad_xy[:, None, 0], hubs[..., 1] - pad_xy[:, None, 1])
-        skid = P + self.drop * ez
-        off = np.hypot(skid[:, 0] - pad_xy[:, 0], skid[:, 1] - pad_xy[:, 1])
-        return _Pose(hubs, hub_off, skid, off)
-
-    def load(self, pose: "_Pose", active) -> disturbances.GroundLoad:
-        B = active.size
-        if self.model == "none":
-            one = np.ones(B)
-            return disturbances.GroundLoad(one, np.zeros(B), np.zeros(B), one)
-        g = self.geo
-        below = np.where(pose.hub_off <= g.surface_radius, g.surface_height, 0.0)
-        clearance = -pose.hubs[..., 2] - below
-        # A run that has touched down is no longer flown: out of ground effect there.
-        clearance = np.where(active[:, None], np.maximum(clearance, 1e-3), 1e3)
-        k = self._ratio(clearance)
-        thrust = k.mean(axis=1)
-        turbulence = 1.0 + self.gain * (thrust - 1.0) / (self.k_ref - 1.0)
-        return disturbances.GroundLoad(thrust, k[:, 3] - k[:, 1], k[:, 0] - k[:, 2],
-                                       turbulence)
-
-    def contact(self, pose: "_Pose"):
-        """``(touch, crash)`` per run: the skids' centre on the pad, and floor or pad-edge
-        contact (a crash)."""
-        g = self.geo
-        over = pose.skid_off <= g.surface_radius
-        height = -pose.skid[:, 2]
-        touch = over & (height <= g.surface_height)
-        edge = ((np.abs(pose.hub_off - g.surface_radius) <= g.R)
-                & (-pose.hubs[..., 2] <= g.surface_height))
-        crash = (~over & (height <= 0.0)) | edge.any(axis=1)
-        return touch & ~crash, crash
-
-
-@dataclass(frozen=True)
-class _Pose:
-    hubs: np.ndarray
-    hub_off: np.ndarray
-    skid: np.ndarray
-    skid_off: np.ndarray
-
-
 @dataclass(frozen=True)
 class _Predictor:
     """The online platform filter of a supervised landing: per-axis steady-state gain `M`
@@ -318,6 +232,20 @@ def predictor_for(p: Parameters, controller: str, speed: float) -> tuple[_Predic
     return _PREDICTORS[key]
 
 
+def straight_window(position, velocity, speed: float) -> np.ndarray:
+    """[s] How long each platform keeps its present straight motion, from its estimated
+    `position` and `velocity` ``(B, 2)``: the time to reach the territory's boundary
+    (``+-AREA/2`` about the origin, App. A.4.2), where the random platform stops and turns
+    (`platform.random_path`); 0 while it is estimated slower than half its `speed` (it is
+    stopped or turning, and will leave in an unknown direction)."""
+    half = 0.5 * AREA
+    with np.errstate(divide="ignore", invalid="ignore"):
+        to_wall = np.where(velocity > 0, (half - position) / velocity,
+                           np.where(velocity < 0, (-half - position) / velocity, np.inf))
+    window = np.maximum(to_wall.min(axis=1), 0.0)
+    return np.where(np.hypot(velocity[:, 0], velocity[:, 1]) < 0.5 * speed, 0.0, window)
+
+
 def _check_record(record, ids) -> list[int]:
     rec = [int(r) for r in record]
     missing = sorted(set(rec) - set(ids.tolist()))
@@ -352,7 +280,7 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
     px = np.stack([d[1].x[:K] for d in draws]), np.stack([d[1].y[:K] for d in draws])
     pv = np.stack([d[1].vx[:K] for d in draws]), np.stack([d[1].vy[:K] for d in draws])
     ctrl = make_controllers(p0, design)[setup.controller]()
-    surface = _Surface(p0, setup.model)
+    surface = Surface(p0, setup.model)
     base = p0.platform_height + p0.skid_drop          # body-origin height with skids on pad
 
     x = np.zeros((B, 15))
@@ -381,6 +309,7 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
     hold_xy = x[:, :2].copy()
 
     active = np.ones(B, dtype=bool)
+    on_pad = np.zeros(B, dtype=bool)
     lifted = ~np.full(B, take_off)                    # take-off: contact counts once airborne
     touch_t = np.full(B, np.nan)
     crashed = np.zeros(B, dtype=bool)
@@ -399,6 +328,7 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
         touch &= active & lifted
         crash &= active
         newly = touch | crash
+        on_pad |= touch
         if newly.any():
             touch_t[touch] = t
             crashed |= crash
@@ -411,19 +341,23 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
         # The filter: x_hat(k|k) = x_hat(k|k-1) + M (z - H x_hat(k|k-1)).
         upd = xf + pred.M[None, None, :] * (z_pad - xf[:, :, 0])[:, :, None]
         est_now = upd[:, :, 0]
-        est_lead = upd @ pred.F[0]
+        # The platform cannot leave its territory (App. A.4.2): a lead past the boundary
+        # would fly the vehicle beyond the wall the platform stops at.
+        est_lead = np.clip(upd @ pred.F[0], -0.5 * AREA, 0.5 * AREA)
         xf = upd @ pred.Phi.T
         h_meas = -y[:, 2] - base
         if setup.supervised:
+            window = straight_window(upd[:, :, 0], upd[:, :, 1], setup.speed)
+            # A vehicle that has touched down rests on the pad: contact holds from then on.
             state, cmd = landing.step_batch(state, t, est_now - y[:, :2], sigma, h_meas,
-                                            touch)
+                                            on_pad, window)
             h_ref, rate, track = cmd.h_ref, cmd.rate, cmd.track
             ref_xy = np.where(track[:, None], est_lead, hold_xy)
         else:
             h_ref = np.zeros(B)
             rate = np.full(B, landing.FINAL_DESCENT_RATE)
             ref_xy = pad_xy + np.column_stack([pv[0][:, k], pv[1][:, k]])  # eq. 12.1, lambda 1
-        lifted |= h_meas > 0.02
+        lifted |= -x[:, 2] - base > LIFT_OFF
         if take_off:
             up = active & np.isnan(airborne_t) & (state.phase == landing.PHASES.index(
                 landing.Phase.TRACK))
@@ -448,6 +382,9 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
         plant.step(x, u, k, t, buf, ground=load)
         x_next = buf[1]
         x_next[~active] = x[~active]
+        if take_off:
+            rest_on_pad(x_next, ~lifted & (x_next[:, 2] > -base), -base,
+                         px[0][:, k + 1], px[1][:, k + 1], pv[0][:, k + 1], pv[1][:, k + 1])
         x = x_next.copy()
         if not np.all(np.isfinite(x[active])):
             raise LandingCampaignError("a landing's state became non-finite: the plant or "
@@ -473,9 +410,9 @@ def _judge(ids, mass, setup, touch_t, crashed, at_touch, pad_v, pad_xy, state, a
         xs = at_touch[i]
         contact = not np.isnan(xs[0])
         if contact:
-            skid = xs[:3] + surface.drop * _body_axes(xs[None])[2][0]
+            skid = xs[:3] + surface.drop * body_axes(xs[None])[2][0]
             offset = skid[:2] - pad_xy[i]
-            v = _earth_velocity(xs[None])[0]
+            v = earth_velocity(xs[None])[0]
             v_rel = np.array([v[0] - pad_v[i, 0], v[1] - pad_v[i, 1], v[2]])
             roll, pitch = float(xs[3]), float(xs[4])
         else:
