@@ -506,6 +506,32 @@ def _flight_entries() -> dict[str, Callable[[Parameters], Computed]]:
     return out
 
 
+@lru_cache(maxsize=4)      # 2000 simulated landings: computed once per parameter set
+def _ch15_landings(p: Parameters) -> Computed:
+    """The success rate of ch. 15's attempt, LQ and PID: 1000 seeded descents each of the
+    printed controller onto the moving platform without landing logic
+    (`landing_campaign.LandingSetup(supervised=False)`) on the calibrated plant; the input
+    tolerance is each rate's distance to its Wilson 95 % lower bound (the Monte Carlo's
+    own uncertainty)."""
+    from quadmodel.simulation import landing_campaign
+    from quadmodel.simulation.calibrate import load_calibrated
+
+    rates, spread = [], []
+    for controller in ("LQ", "PID"):
+        setup = landing_campaign.LandingSetup(speed=0.3, supervised=False,
+                                              controller=controller)
+        try:
+            rate = landing_campaign.run_landings(setup, 1000, 0,
+                                                 params=load_calibrated(base=p)).rate
+        except landing_campaign.LandingCampaignError:
+            # Parameters whose +-10 % masses cannot hover fly no landing: nothing computed
+            # (an empty result, which the scorecard shows as deviating, max error None).
+            return Computed([])
+        rates.append(rate.rate)
+        spread.append(rate.rate - rate.low)
+    return Computed(rates, spread)
+
+
 COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
     **_flight_entries(),
     "table-A.1-delta-mass": _delta_mass,
@@ -526,6 +552,7 @@ COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
     "fig-8.3-yaw-phase-10Hz": _yaw_phase_10hz,
     "eq-8.1-poles": _discrete_poles_entry,
     "ch-8.2.1-unit-circle": _unit_circle,
+    "ch-15-landings": _ch15_landings,
     "eq-11.30-poles": _discrete_poles_entry,
     "eq-11.24-rank": _rank(0),
     "eq-11.29-rank": _rank(1),

@@ -61,7 +61,7 @@ __all__ = ["DescentError", "DEFAULT_HEIGHTS", "FD_STEP", "STICK_LIMIT", "multipl
            "descent_margins", "feedforward_stick"]
 
 #: Rotor clearances [m] of `descent_margins`: 0.05 m (the cap, 0.5 R) to 1 m (10 R).
-DEFAULT_HEIGHTS = (0.05, 0.06, 0.075, 0.1, 0.125, 0.15, 0.2, 0.3, 0.5, 1.0)
+DEFAULT_HEIGHTS = (0.05, 0.06, 0.075, 0.1, 0.12, 0.15, 0.2, 0.3, 0.5, 1.0)
 #: Step [m] of the finite difference dk/dh (k is smooth above the cap; ~1e-9 error).
 FD_STEP = 1e-6
 #: The stick range [stick units] of eq. A.4's measurements and of the controllers' limit.

@@ -54,7 +54,7 @@ import pandas as pd
 from quadmodel.control import descent
 from quadmodel.errors import QuadmodelError
 from quadmodel.model import ground_effect
-from quadmodel.model.parameters import Parameters, finite_number
+from quadmodel.model.parameters import ParameterError, Parameters, finite_number
 from quadmodel.simulation import disturbances, estimators, landing
 from quadmodel.simulation.calibrate import load_calibrated
 from quadmodel.simulation.campaign import FLIGHT_VICON_VARIANCE
@@ -246,6 +246,15 @@ def straight_window(position, velocity, speed: float) -> np.ndarray:
     return np.where(np.hypot(velocity[:, 0], velocity[:, 1]) < 0.5 * speed, 0.0, window)
 
 
+def _with_mass(p: Parameters, factor: float) -> Parameters:
+    try:
+        return p.replace(m=p.m * factor)
+    except ParameterError as exc:
+        raise LandingCampaignError(f"a run's mass {p.m * factor:.3g} kg (m = {p.m:g} kg "
+                                   f"times {factor:.3f}) is not a vehicle these parameters "
+                                   f"describe ({exc}); lower mass_spread or m") from None
+
+
 def _check_record(record, ids) -> list[int]:
     rec = [int(r) for r in record]
     missing = sorted(set(rec) - set(ids.tolist()))
@@ -275,7 +284,7 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
     N = int(round(horizon / T))
     draws = [_draws(r, seed, setup, T, horizon + _PATH_MARGIN) for r in ids]
     mass = np.array([d[0] for d in draws])
-    plants = _StackedParameters([p0.replace(m=p0.m * f) for f in mass])
+    plants = _StackedParameters([_with_mass(p0, f) for f in mass])
     K = N + 1
     px = np.stack([d[1].x[:K] for d in draws]), np.stack([d[1].y[:K] for d in draws])
     pv = np.stack([d[1].vx[:K] for d in draws]), np.stack([d[1].vy[:K] for d in draws])
