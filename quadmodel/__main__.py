@@ -258,11 +258,14 @@ def _cmd_land(args: argparse.Namespace) -> int:
 def _executor(args: argparse.Namespace):
     if args.scheduler:
         from dask.distributed import Client
+
+        from quadmodel.simulation.landing_campaign import LandingCampaignError
         try:
             return Client(args.scheduler, timeout=10)
-        except OSError as exc:
-            raise OSError(exc.errno, f"cannot reach the dask scheduler at {args.scheduler} "
-                          f"({exc}); start one or drop --scheduler") from None
+        except (OSError, ValueError, TypeError) as exc:
+            raise LandingCampaignError(f"--scheduler {args.scheduler}: cannot reach the dask "
+                                       f"scheduler ({exc}); start one or drop --scheduler"
+                                       ) from None
     if args.workers:
         from concurrent.futures import ProcessPoolExecutor
         return ProcessPoolExecutor(args.workers)

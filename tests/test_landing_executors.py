@@ -65,7 +65,5 @@ def test_an_unreachable_scheduler_exits_2_with_one_line_naming_it(unreachable):
     assert err[0].startswith("error: ") and UNREACHABLE in err[0] and "--scheduler" in err[0]
 
 
-@pytest.mark.xfail(strict=True, reason="__main__._executor re-raises the Client's failure "
-                   "as a nameless OSError, so files.describe_os_error appends its file advice")
 def test_an_unreachable_scheduler_is_not_given_file_advice(unreachable):
     assert "path" not in unreachable[1][0]

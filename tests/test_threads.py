@@ -134,3 +134,30 @@ def test_thread_count_sources_and_refusals(monkeypatch):
         monkeypatch.setattr(threads, "THREADS", bad)
         with pytest.raises(QuadmodelError, match="THREADS must be None or an int"):
             threads.threads()
+
+
+def _rows(lo, hi):
+    return (lo, hi, threading.current_thread().name)
+
+
+def _split_in_child(B):
+    return threads.split_rows(_rows, B)
+
+
+def test_a_forked_child_makes_its_own_pool(monkeypatch):
+    """A child forked after the parent made its pool inherits the pool object but none of
+    its threads: without a fresh pool its split would wait forever."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    monkeypatch.setattr(threads, "THREADS", 2)
+    B = 2 * threads.MIN_RUNS_PER_THREAD
+    assert len(threads.split_rows(_rows, B)) == 2            # the parent's pool exists now
+    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"))
+    try:
+        parts = pool.submit(_split_in_child, B).result(timeout=30)
+    finally:
+        for process in list(pool._processes.values()):   # a hung child must not hang us
+            process.kill()
+        pool.shutdown(wait=False, cancel_futures=True)
+    assert [p[:2] for p in parts] == [(0, B // 2), (B // 2, B)]

@@ -35,6 +35,8 @@ THREADS: int | None = None
 #: (a 100-Hz sample of one LQ run with every effect costs ~1.4 us of compiled RK4).
 MIN_RUNS_PER_THREAD = 64
 _POOL: list = [None, 0]                   # the pool and its worker count, made when needed
+# A forked child inherits the pool object but none of its threads: it must make its own.
+os.register_at_fork(after_in_child=lambda: _POOL.__setitem__(slice(None), [None, 0]))
 
 
 def threads() -> int:
