@@ -373,6 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--timeout", type=_positive_seconds, default=600,
                      help="per-cell timeout in s (> 0)")
     rep.add_argument("--no-pdf", action="store_true", help="build the HTML only")
+    rep.add_argument("--with-code", action="store_true",
+                     help="print the code cells in the PDF too (left out by default)")
     rep.set_defaults(func=_cmd_report)
     for command in sub.choices.values():  # --debug also after the command name
         command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,

@@ -68,12 +68,14 @@ def _git_describe(folder: Path) -> str:
 
 def build_report(notebooks_dir: str | os.PathLike, out_dir: str | os.PathLike, pdf: bool = True,
                  timeout: int = 600, *, mathjax_dir: str | os.PathLike | None = None,
-                 log=print) -> BuildResult:
+                 with_code: bool = False, log=print) -> BuildResult:
     """Execute every notebook of ``notebooks_dir`` in chapter order; write HTML and one PDF.
 
     ``out_dir/html/`` gets one page per chapter plus ``index.html`` and the MathJax subset,
     ``out_dir/quadmodel-report.pdf`` the whole report (unless ``pdf=False``),
     ``out_dir/executed/`` the executed notebooks and ``out_dir/latex/`` the PDF's sources.
+    The PDF leaves the code cells' inputs out unless ``with_code``; the HTML folds each input
+    behind a "code" toggle.
 
     The notebooks are only read. Each of the three folders keeps a manifest of the files the
     build wrote (`quadmodel.files.OwnedFolder`): a rebuild deletes those and nothing else, and
@@ -160,7 +162,7 @@ def build_report(notebooks_dir: str | os.PathLike, out_dir: str | os.PathLike, p
         t0 = time.perf_counter()
         book = combine_notebooks(executed)
         date = time.strftime("%d %B %Y") + (f", commit {rev}" if rev else "")
-        tex = export_latex(book, notebooks_dir, out_dir / "latex", date)
+        tex = export_latex(book, notebooks_dir, out_dir / "latex", date, with_code=with_code)
         built_pdf = run_xelatex(tex, texinputs=[notebooks_dir])
         pdf_path = out_dir / PDF_NAME
         with atomic_path(pdf_path) as tmp:
@@ -174,10 +176,11 @@ def build_report(notebooks_dir: str | os.PathLike, out_dir: str | os.PathLike, p
 
 
 def main(args: argparse.Namespace) -> int:
-    """``python -m quadmodel report [--notebooks DIR] [--out DIR] [--timeout S] [--no-pdf]``:
-    0 when built, 2 (one line on stderr) when the build is refused or fails."""
+    """``python -m quadmodel report [--notebooks DIR] [--out DIR] [--timeout S] [--no-pdf]
+    [--with-code]``: 0 when built, 2 (one line on stderr) when the build is refused or fails."""
     try:
-        build_report(args.notebooks, args.out, pdf=not args.no_pdf, timeout=args.timeout)
+        build_report(args.notebooks, args.out, pdf=not args.no_pdf, timeout=args.timeout,
+                     with_code=getattr(args, "with_code", False))
     except ReportError as exc:
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2

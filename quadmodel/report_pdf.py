@@ -31,7 +31,7 @@ from quadmodel.report_chapters import (SYSDEPS_HINT, TEMPLATES, TITLE, Chapter,
                                        markdown_headings, strip_own_number,
                                        strip_section_number, tag_remover_config)
 
-__all__ = ["LATEX_TEMPLATE", "combine_notebooks", "export_latex", "run_xelatex",
+__all__ = ["LATEX_TEMPLATE", "combine_notebooks", "latex_exporter", "export_latex", "run_xelatex",
            "check_pdf_tools"]
 
 LATEX_TEMPLATE = "quadmodel_book.tex.j2"  # not "report.tex.j2": nbconvert ships one of that name
@@ -102,20 +102,33 @@ def combine_notebooks(chapters: Sequence[tuple[Chapter, nbformat.NotebookNode]]
     return book
 
 
-def export_latex(book: nbformat.NotebookNode, notebooks_dir: Path, latex_dir: Path,
-                 date: str) -> Path:
-    """Write ``quadmodel-report.tex`` and its figure files into ``latex_dir``.
+def latex_exporter(with_code: bool = False):
+    """nbconvert's LaTeX exporter with the book template and the report's cell filter.
 
-    ``latex_dir`` is an `quadmodel.files.OwnedFolder`: what an earlier build wrote there is
-    deleted by its manifest, anything else stays; a non-empty folder without a manifest is
-    refused. Each file is written atomically."""
+    Without ``with_code`` the code cells' inputs and the In[]/Out[] prompts are left out
+    (nbconvert's ``exclude_input`` and prompt filters): the PDF shows prose, tables and
+    figures; ``python -m quadmodel report --with-code`` keeps the code."""
     from nbconvert import LatexExporter
 
-    exporter = LatexExporter(
+    return LatexExporter(
         config=tag_remover_config(),
         template_file=LATEX_TEMPLATE,
         extra_template_paths=[str(TEMPLATES)],
+        exclude_input=not with_code,
+        exclude_input_prompt=not with_code,
+        exclude_output_prompt=not with_code,
     )
+
+
+def export_latex(book: nbformat.NotebookNode, notebooks_dir: Path, latex_dir: Path,
+                 date: str, with_code: bool = False) -> Path:
+    """Write ``quadmodel-report.tex`` and its figure files into ``latex_dir``.
+
+    Code inputs are left out unless ``with_code`` (`latex_exporter`). ``latex_dir`` is an
+    `quadmodel.files.OwnedFolder`: what an earlier build wrote there is deleted by its
+    manifest, anything else stays; a non-empty folder without a manifest is refused. Each
+    file is written atomically."""
+    exporter = latex_exporter(with_code)
     book = copy.deepcopy(book)
     book.metadata["title"] = TITLE
     book.metadata["date"] = date

@@ -305,14 +305,16 @@ def test_pdf_has_toc_chapters_and_typeset_math(project, tmp_path):
     extra = new_code_cell("x = 'a deliberately long line ' * 8  # " + "wrap " * 20)
     chapters[0][1].cells.append(extra)
     book = report_pdf.combine_notebooks(chapters)
-    tex_path = report_pdf.export_latex(book, project["notebooks"], tmp_path / "latex", "today")
+    tex_path = report_pdf.export_latex(book, project["notebooks"], tmp_path / "latex", "today",
+                                       with_code=True)  # the long code line must wrap
     pdf = report_pdf.run_xelatex(tex_path, texinputs=[project["notebooks"]])
     assert pdf.read_bytes().startswith(b"%PDF")
     tex = tex_path.read_text(encoding="utf-8")
     assert "\\tableofcontents" in tex and "a4paper" in tex
     assert "\\chapter{Kinematics}" in tex and "\\chapter{Data}" in tex
     assert "\\begin{aligned}" in tex
-    assert r"k\_T" in tex and "\\begin{tabular}" in tex  # DataFrame as a table, escaped
+    assert r"k\_T" in tex and "\\begin{longtable}" in tex  # DataFrame as a table, escaped
+    assert "deliberately" in tex  # with_code: inputs printed
     if shutil.which("pdftotext"):
         text = subprocess.run(["pdftotext", "-layout", str(pdf), "-"], capture_output=True,
                               text=True, check=True).stdout
@@ -325,3 +327,135 @@ def test_pdf_has_toc_chapters_and_typeset_math(project, tmp_path):
     if shutil.which("pdfinfo"):
         info = subprocess.run(["pdfinfo", str(pdf)], capture_output=True, text=True).stdout
         assert "(A4)" in info
+
+
+# ------------------------------------------------------------------------------ PDF content
+
+
+def _code_notebook():
+    nb = new_notebook()
+    cell = new_code_cell("hidden_input_marker = 41 + 1\nprint(hidden_input_marker)",
+                         execution_count=3)
+    cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text="shown output 42\n"),
+                    nbformat.v4.new_output("execute_result", execution_count=3,
+                                           data={"text/plain": "'shown result'"})]
+    nb.cells = [new_markdown_cell("# Chapter\n\nProse."), cell]
+    return nb
+
+
+def test_pdf_leaves_code_inputs_and_prompts_out_by_default():
+    body, _ = report_pdf.latex_exporter().from_notebook_node(_code_notebook())
+    assert "shown output 42" in body and "shown result" in body  # outputs stay
+    assert "hidden" not in body  # the input is gone ...
+    assert "\\prompt{In}" not in body and "\\prompt{Out}" not in body  # ... with its prompts
+    body, _ = report_pdf.latex_exporter(with_code=True).from_notebook_node(_code_notebook())
+    assert "hidden" in body and "\\prompt{In}" in body and "\\prompt{Out}" in body
+    assert "shown output 42" in body
+
+
+def test_with_code_option_reaches_the_pdf_step(monkeypatch):
+    from quadmodel.__main__ import build_parser
+
+    seen = []
+    monkeypatch.setattr(report, "build_report", lambda *a, **kw: seen.append(kw["with_code"]))
+    for argv, expected in ((["report"], False), (["report", "--with-code"], True)):
+        args = build_parser().parse_args(argv)
+        assert report.main(args) == 0
+        assert seen[-1] is expected
+
+
+WIDE_TABLE = (
+    "import numpy as np, pandas as pd\n"
+    "rng = np.random.default_rng(0)\n"
+    "wide = pd.DataFrame(rng.normal(size=(200, 30)) * 1000,\n"
+    "                    columns=[f'column_name_{j:02d}' for j in range(30)])\n"
+    "wide['note'] = 'a long note of several words that has to wrap in its cell ' * 2\n"
+    "wide"
+)
+
+
+@pytest.fixture(scope="module")
+def wide_table_latex(tmp_path_factory):
+    """The text/latex output of a 200 x 31 DataFrame, executed with the report's kernel."""
+    folder = tmp_path_factory.mktemp("wide")
+    path = write_nb(folder / "wide.ipynb", [new_code_cell(WIDE_TABLE),
+                                            new_code_cell("np.arange(1500)")])
+    nb = report_execution.execute_notebook(path, timeout=120)
+    return nb, nb.cells[0].outputs[0]["data"]["text/latex"]
+
+
+def test_wide_long_table_is_longtable_never_below_footnotesize(wide_table_latex):
+    _, tex = wide_table_latex
+    assert "adjustbox" not in tex and "resizebox" not in tex and "scalebox" not in tex
+    assert not re.search(r"\\(scriptsize|tiny)\b", tex)
+    assert set(re.findall(r"\\(small|footnotesize|normalsize)\b", tex)) == {"footnotesize"}
+    tables = re.findall(r"\\begin\{longtable\}\{([^\n]*)\}\n(.*?)\\end\{longtable\}",
+                        tex, re.S)
+    assert len(tables) >= 3  # too wide for one line: column groups
+    headers = " ".join(re.search(r"\\toprule\n(.*?)\\\\", t[1]).group(1) for t in tables)
+    for j in range(30):  # every column printed once, none replaced by "..."
+        assert headers.count(f"column\\_name\\_{j:02d}") == 1
+    assert "..." not in tex
+    for _, rows in tables:  # every group has all 200 rows, the index repeated
+        assert re.search(r"^0 & ", rows, re.M) and re.search(r"^199 & ", rows, re.M)
+    assert any("p{" in spec for spec, _ in tables)  # the long note wraps
+    assert "columns 1--" in tex and "of 31" in tex
+
+
+def test_long_vectors_are_printed_whole(wide_table_latex):
+    nb, _ = wide_table_latex
+    text = nb.cells[1].outputs[0]["data"]["text/plain"]
+    assert "..." not in text and ", 1234," in text and "1499])" in text
+
+
+@pytest.mark.skipif(not (HAVE_XELATEX and shutil.which("pdftotext")),
+                    reason="xelatex/pandoc/pdftotext not installed (make sysdeps)")
+def test_wide_table_typesets_at_8pt_or_more_inside_the_margins(wide_table_latex, tmp_path):
+    nb, _ = wide_table_latex
+    nb.cells.insert(0, new_markdown_cell("# Tables"))
+    for terms in (11, 16):  # 1.1 and 1.6 line widths of math: shrunk, then a landscape page
+        math = new_code_cell("wide_math()")
+        expr = " + ".join(f"a_{{{k}}} x^{{{k}}}" for k in range(terms))
+        math.outputs = [nbformat.v4.new_output("display_data", data={
+            "text/latex": f"$\\displaystyle y = {expr}$", "text/plain": "y"})]
+        nb.cells.append(math)
+    tex_path = report_pdf.export_latex(nb, tmp_path, tmp_path / "latex", "today")
+    pdf = report_pdf.run_xelatex(tex_path)
+    log = tex_path.with_suffix(".log").read_text(encoding="utf-8", errors="replace")
+    assert not re.search(r"Overfull \\hbox \((\d{2,}|[3-9])\.", log)  # nothing >= 3 pt too wide
+    bbox = subprocess.run(["pdftotext", "-bbox", str(pdf), "-"], capture_output=True,
+                          text=True, check=True).stdout
+    words = re.findall(r'<word xMin="([\d.]+)" yMin="([\d.]+)" xMax="([\d.]+)" '
+                       r'yMax="([\d.]+)">([^<]*)</word>', bbox)
+    numbers = [w for w in words if re.fullmatch(r"-?\d+\.\d+", w[4])]
+    assert len(numbers) > 200 * 30 * 0.9
+    # pdftotext's word boxes are one font size high (8 pt text: 7.97 pt, 7 pt text: 6.97 pt)
+    heights = [float(w[3]) - float(w[1]) for w in numbers]
+    assert min(heights) >= 7.9
+    right = 595.28 - 22 / 25.4 * 72  # A4 width minus the right margin, in pt
+    assert max(float(w[2]) for w in numbers) <= right + 1  # the tables' (portrait) pages
+    tex = tex_path.read_text(encoding="utf-8")
+    assert tex.count("\\QMfit{") == 2 and "max width=\\linewidth" not in tex.split("QMfit{")[-1]
+    pages = subprocess.run(["pdfinfo", "-l", "100", str(pdf)], capture_output=True,
+                           text=True).stdout
+    assert re.search(r"rot:\s+90", pages)  # the widest equation on a landscape page
+
+
+def test_html_folds_each_code_input_behind_a_closed_toggle(tmp_path):
+    nb = _code_notebook()
+    nb.cells.append(new_code_cell("   "))  # an empty input gets no toggle
+    nb.cells.append(new_code_cell("second_input = 1"))
+    chapter = report_chapters.chapter_of(tmp_path / "notebooks" / "03-three.ipynb")
+    nav = {"index": "index.html", "pdf": None, "prev": None, "prev_title": None,
+           "next": None, "next_title": None, "eq_prefix": "3."}
+    text = report_html.export_html(nb, chapter, "Three", nav, "mathjax/MathJax.js")
+    folds = re.findall(r'<details class="qm-code"><summary>code</summary>(.*?)</details>',
+                       text, re.S)
+    assert len(folds) == 2  # one per non-empty code input
+    assert "hidden_input_marker" in folds[0] and "second_input" in folds[1]
+    assert all("jp-InputArea" in f and "shown output" not in f for f in folds)  # outputs not
+    assert "shown output 42" in text.split("</details>")[1]  # outputs visible, after the fold
+    assert not re.search(r"<details[^>]*\sopen", text)  # closed by default
+    srcs = re.findall(r'<script[^>]*\ssrc="([^"]+)"', text)
+    assert srcs == ["mathjax/MathJax.js"]  # no script fetched for the toggle
+

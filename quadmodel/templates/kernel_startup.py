@@ -3,9 +3,11 @@
 # 1. The build sets MPLBACKEND=Agg in the kernel's environment; ipykernel then leaves that
 #    backend alone and figures would never reach the notebook outputs.  Switch pyplot to the
 #    inline backend so every figure is captured as image/png.
-# 2. Give pandas DataFrames a text/latex repr (a booktabs tabular with LaTeX special characters
-#    escaped: underscores in column names would otherwise stop xelatex).  The HTML repr is
-#    untouched; the PDF picks text/latex, the HTML page text/html.
+# 2. Give pandas DataFrames a text/latex repr (a booktabs longtable, never below 8 pt, wide
+#    tables split into column groups, with LaTeX special characters escaped: underscores in
+#    column names would otherwise stop xelatex).  The HTML repr is untouched; the PDF picks
+#    text/latex, the HTML page text/html.
+# 3. Display options that show whole tables and vectors (no "..." where values matter).
 # Names are removed afterwards so notebooks start with a clean namespace.
 
 
@@ -37,6 +39,57 @@ def _quadmodel_report_setup():
             out.iloc[:, j] = values
         return out
 
+    # The table rule of the PDF: text never below 8 pt (\footnotesize of the 10 pt book), no
+    # scaling.  A table is a longtable (breaks across pages, header repeated) in \small when it
+    # fits the line, else in \footnotesize; long text cells wrap in a paragraph column; a table
+    # still wider than the line is split into column groups, each repeating the index.  Widths
+    # are estimated from character counts: DejaVu Serif glyphs average about 0.6 em (digits
+    # 0.64 em, the minus 0.84 em; 0.66 em keeps a margin), and the text width is that of
+    # quadmodel_book.tex.j2 (A4, 22 mm margins).
+    text_width_pt = (210 - 2 * 22) / 25.4 * 72.27
+    sizes = (("small", 9.0), ("footnotesize", 8.0))
+    char_em, sep_em, wrap_chars = 0.66, 0.7, 36  # sep: 2 x \tabcolsep of 0.35 em
+
+    def _label_chars(labels):
+        return max((len(" ".join(map(str, v))) if isinstance(v, tuple) else len(str(v))
+                    for v in labels), default=0)
+
+    def _column_ems(cells, kinds):
+        """Width in em of each index level and each column, and whether it wraps."""
+        index = [max(_label_chars(cells.index.get_level_values(k)),
+                     len(str(cells.index.names[k] or ""))) * char_em + sep_em
+                 for k in range(cells.index.nlevels)]
+        cols, wraps = [], []
+        for j in range(cells.shape[1]):
+            header = cells.columns[j]
+            header = max(map(len, map(str, header))) if isinstance(header, tuple) else len(str(header))
+            body = max((len(v) for v in cells.iloc[:, j]), default=0)
+            wrap = kinds[j] not in "iufcb" and body > wrap_chars
+            chars = max(header, wrap_chars) if wrap else max(header, body)
+            cols.append(chars * char_em + sep_em)
+            wraps.append(wrap)
+        return index, cols, wraps
+
+    def _column_groups(index_em, col_em, line_em):
+        groups, current, used = [], [], sum(index_em)
+        for j, w in enumerate(col_em):
+            if current and used + w > line_em:
+                groups.append(current)
+                current, used = [], sum(index_em)
+            current.append(j)
+            used += w
+        return groups + [current] if current else groups
+
+    def _longtable(cells, kinds, wraps, size, note):
+        wrap_em = wrap_chars * char_em
+        align = "l" * cells.index.nlevels + "".join(
+            f">{{\\raggedright\\arraybackslash}}p{{{wrap_em:.1f}em}}" if w
+            else ("r" if k in "iufc" else "l") for k, w in zip(kinds, wraps))
+        body = cells.to_latex(escape=True, index=True, column_format=align, longtable=True)
+        return (f"\\begingroup\\{size}\\setlength{{\\tabcolsep}}{{0.35em}}%\n" + body
+                + (f"\\nopagebreak\\par\\centering{{\\footnotesize {note}}}\\par\n" if note else "")
+                + "\\endgroup\n")
+
     def _dataframe_latex(df):
         import pandas as pd
 
@@ -62,12 +115,21 @@ def _quadmodel_report_setup():
             else:
                 cells = pd.concat([head, tail])
             truncated = True
-        # numbers right-aligned as in the text and HTML reprs, the rest (and the index) left
-        align = "l" * cells.index.nlevels + "".join("r" if k in "iufc" else "l" for k in kinds)
-        body = cells.to_latex(escape=True, index=True, column_format=align)
-        note = f"\\\\[2pt]{{\\footnotesize {n_rows} rows $\\times$ {n_cols} columns}}\n" if truncated else ""
-        return ("\\begin{center}\\adjustbox{max width=\\linewidth}{%\n" + body + "}" + note
-                + "\\end{center}")
+        shape = f"{n_rows} rows $\\times$ {n_cols} columns" if truncated else ""
+        index_em, col_em, wraps = _column_ems(cells, kinds)
+        for size, pt in sizes:
+            line_em = text_width_pt / pt
+            if sum(index_em) + sum(col_em) <= line_em:
+                return _longtable(cells, kinds, wraps, size, shape)
+        groups = _column_groups(index_em, col_em, line_em)  # \footnotesize, the last size
+        parts = []
+        for g in groups:
+            what = (f"columns {g[0] + 1}" + (f"--{g[-1] + 1}" if len(g) > 1 else "")
+                    + f" of {cells.shape[1]}")
+            parts.append(_longtable(cells.iloc[:, g], [kinds[j] for j in g],
+                                    [wraps[j] for j in g], size,
+                                    what + (f"; {shape}" if shape else "")))
+        return "\n".join(parts)
 
     def _escape(text):
         specials = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#",
@@ -87,12 +149,41 @@ def _quadmodel_report_setup():
             styler.format_index(escape="latex", axis=axis)
             if hasattr(styler, "format_index_names"):  # pandas >= 3.0
                 styler.format_index_names(escape="latex", axis=axis)
-        body = styler.to_latex(hrules=True)
+        # the table rule above, in \\footnotesize (a Styler's own formatting is not measured)
+        body = styler.to_latex(hrules=True, environment="longtable")
         if isinstance(caption, (tuple, list)):
             caption = caption[0]
-        note = f"\\\\[2pt]{{\\footnotesize {_escape(caption)}}}\n" if caption else ""
-        return ("\\begin{center}\\adjustbox{max width=\\linewidth}{%\n" + body + "}" + note
-                + "\\end{center}")
+        note = (f"\\nopagebreak\\par\\centering{{\\footnotesize {_escape(caption)}}}\\par\n"
+                if caption else "")
+        return ("\\begingroup\\footnotesize\\setlength{\\tabcolsep}{0.35em}%\n" + body + note
+                + "\\endgroup\n")
+
+    # Show whole tables and vectors, not "..." where the values matter: every column and up
+    # to 250 rows of a DataFrame (the PDF splits wide tables into column groups, the HTML
+    # scrolls), full cell texts, and numpy arrays up to 10000 elements.
+    try:
+        import numpy as np
+    except ImportError:
+        pass
+    else:
+        # numpy keeps its print options per context (contextvars) and each cell runs in its
+        # own: set them at the start of every cell, unless the notebook changed the threshold.
+        default = np.get_printoptions()["threshold"]
+
+        def _whole_arrays(*_):
+            if np.get_printoptions()["threshold"] == default:
+                np.set_printoptions(threshold=10_000)
+
+        ip.events.register("pre_run_cell", _whole_arrays)
+    try:
+        import pandas as pd
+    except ImportError:
+        pass
+    else:
+        pd.set_option("display.max_columns", None)
+        pd.set_option("display.max_colwidth", None)
+        pd.set_option("display.max_rows", 250)
+        pd.set_option("display.min_rows", 20)  # shown of a longer one
 
     latex = ip.display_formatter.formatters["text/latex"]
     # by name, so pandas is only imported if a notebook uses it; pandas 3 reports the public
