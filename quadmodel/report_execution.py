@@ -1,9 +1,20 @@
-"""Execute one chapter notebook from a clean kernel of this interpreter, deterministically.
+"""Execute chapter notebooks from clean kernels of this interpreter, deterministically, and
+refuse build leftovers in their outputs.
 
 Execution trap: with ``MPLBACKEND=Agg`` in its environment ipykernel does not select the inline
 backend, so figures would silently be missing from the outputs; the kernel start-up file
 (``templates/kernel_startup.py``) switches pyplot to inline. The same file gives DataFrames
 a LaTeX repr with escaped underscores, for the PDF.
+
+A report prints what the notebooks compute, never how the build went: `build_leftovers` finds
+paths of this machine, wall-clock timings, progress bars, missing-file notices and tracebacks
+in an executed notebook's outputs, and the report build (`execute_notebooks`) refuses a
+notebook that has any (:class:`NotebookLeftoversError`). stderr is checked too, because nbclient records stderr
+streams as outputs like stdout, and nbconvert prints both.
+
+`execute_notebooks` runs several notebooks at once (each in its own kernel process, so a
+thread per notebook only waits on its kernel), the longest first; outputs do not depend on
+the order or the concurrency, since every notebook seeds its own randomness.
 """
 
 from __future__ import annotations
@@ -12,15 +23,87 @@ import json
 import os
 import re
 import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Callable, Sequence
 
 import nbformat
 
 from quadmodel.report_chapters import TEMPLATES, ReportError
 
-__all__ = ["KERNEL_STARTUP", "NotebookExecutionError", "execute_notebook"]
+__all__ = ["KERNEL_STARTUP", "LEFTOVER_PATTERNS", "EXPECTED_SECONDS", "NotebookExecutionError",
+           "NotebookLeftoversError", "build_leftovers", "execute_notebook", "execute_notebooks"]
 
 KERNEL_STARTUP = TEMPLATES / "kernel_startup.py"
+
+_REPO = str(Path(__file__).resolve().parent.parent)
+
+#: What a report must not print, by kind: each is searched line by line in every text output.
+#: The timing pattern wants a word about running next to a duration, so that physical times
+#: ("rise time 0.9 s", "T = 0.01 s") pass.
+LEFTOVER_PATTERNS: dict[str, re.Pattern] = {
+    "path": re.compile(r"PosixPath\(|WindowsPath\(|(?<![\w.~])/(?:tmp|home|root|work|usr|var)/"
+                       + "|" + re.escape(_REPO)),
+    "timing": re.compile(
+        r"(?:\b(?:ran|run|runs|computed|computations|elapsed|took|finished|done|body|wall)\b"
+        r"[^\n]*?\bin \d+(?:\.\d+)?\s*(?:s|ms|sec|seconds|min)\b\.?\s*$)"
+        r"|(?:\b(?:computations|elapsed|wall[- ]clock|body|took)\b\s*[:=]?\s*\d+(?:\.\d+)?"
+        r"\s*(?:s|ms|sec|seconds|min)\b)", re.IGNORECASE),
+    "progress bar": re.compile(r"it/s\]|s/it\]|\d+%\|[^|\n]*\||\|[#\u2588\u2589\u258a\u258b"
+                               r"\u258c\u258d\u258e\u258f]{3,}|\[[#]{2,}[.#]*\]|\r"),
+    "missing file": re.compile(r"No blackbox log|No such file|FileNotFoundError|not found at\b",
+                               re.IGNORECASE),
+    "traceback": re.compile(r"Traceback \(most recent call last\)"),
+}
+
+_TEXT_MIMES = ("text/plain", "text/html", "text/markdown", "text/latex")
+_ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+
+
+def _output_texts(output) -> list[tuple[str, str]]:
+    """(where, text) of one output: its stream, text representations, or error."""
+    kind = output.get("output_type")
+    if kind == "stream":
+        text = output.get("text", "")
+        return [(output.get("name", "stream"), "".join(text) if isinstance(text, list) else text)]
+    if kind == "error":
+        return [("error", f"{output.get('ename', '')}: {output.get('evalue', '')}\n"
+                          "Traceback (most recent call last)")]
+    data = output.get("data", {})
+    texts = []
+    for mime in _TEXT_MIMES:
+        if mime in data:
+            text = data[mime]
+            texts.append((mime, "".join(text) if isinstance(text, list) else text))
+    return texts
+
+
+def build_leftovers(nb) -> list[str]:
+    """What an executed notebook prints about its build, one line per finding.
+
+    Searches every code cell's outputs (stdout and stderr streams, text/plain, HTML, Markdown
+    and LaTeX representations, errors) line by line for `LEFTOVER_PATTERNS`; a finding reads
+    ``"cell 5, stdout, timing: 'runs of 60 s in 3.2 s'"`` (cells counted from 1, as Jupyter
+    shows them). Outputs of cells tagged to hide their output are searched too: the
+    executed notebook is part of the build. The notebook is only read.
+    """
+    found = []
+    for index, cell in enumerate(nb.get("cells", [])):
+        if cell.get("cell_type") != "code":
+            continue
+        for output in cell.get("outputs", []):
+            for where, text in _output_texts(output):
+                text = _ANSI.sub("", text)
+                # a carriage return is a progress bar redrawing itself: search it whole
+                lines = text.split("\n") if "\r" not in text else [text]
+                for line in lines:
+                    for kind, pattern in LEFTOVER_PATTERNS.items():
+                        if pattern.search(line):
+                            shown = " ".join(line.replace("\r", " ").split())
+                            found.append(f"cell {index + 1}, {where}, {kind}: {shown[:120]!r}")
+                            break
+    return found
 
 
 class NotebookExecutionError(ReportError):
@@ -46,6 +129,20 @@ class NotebookExecutionError(ReportError):
         super().__init__(msg)
 
 
+class NotebookLeftoversError(ReportError):
+    """An executed notebook prints something about the build (`build_leftovers`)."""
+
+    def __init__(self, notebook: Path, leftovers: Sequence[str]):
+        self.notebook = Path(notebook)
+        self.leftovers = list(leftovers)
+        shown = "; ".join(self.leftovers[:5])
+        more = f"; and {len(self.leftovers) - 5} more" if len(self.leftovers) > 5 else ""
+        super().__init__(
+            f"{self.notebook}: prints build leftovers (paths, timings, progress bars, missing-file "
+            f"notices or tracebacks): {shown}{more}; remove those prints (end a cell whose last "
+            "line returns a path with ';', pass progress=False, drop wall-clock timings)")
+
+
 def _write_kernelspec(folder: Path) -> str:
     """A throw-away kernelspec running *this* interpreter (the venv), with the report settings."""
     from ipykernel.kernelspec import get_kernel_dict
@@ -65,14 +162,17 @@ def _write_kernelspec(folder: Path) -> str:
     return name
 
 
-def execute_notebook(path: str | os.PathLike, timeout: int = 600) -> nbformat.NotebookNode:
+def execute_notebook(path: str | os.PathLike, timeout: int = 600, *,
+                     refuse_leftovers: bool = False) -> nbformat.NotebookNode:
     """Execute a notebook from a clean kernel and return the executed copy.
 
     The kernel runs the current interpreter (so the venv's packages), starts in the notebook's
     folder, has ``MPLBACKEND=Agg`` in its environment (figures are still captured inline) and
     every cell gets at most ``timeout`` seconds.  Cell timings are not recorded, so executing
     twice gives identical outputs for deterministic code.  The file at ``path`` is only read.
-    Raises :class:`NotebookExecutionError` naming the notebook and the failing cell.
+    Raises :class:`NotebookExecutionError` naming the notebook and the failing cell, and
+    with ``refuse_leftovers`` :class:`NotebookLeftoversError` when the outputs print anything
+    about the build (`build_leftovers`; the report build refuses those, `execute_notebooks`).
     """
     from jupyter_client.kernelspec import KernelSpecManager
     from jupyter_client.manager import AsyncKernelManager
@@ -127,4 +227,71 @@ def execute_notebook(path: str | os.PathLike, timeout: int = 600) -> nbformat.No
             reason = re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", reason)  # traceback colours
             raise NotebookExecutionError(path, index, len(nb.cells), source, reason) from exc
     # Deterministic metadata: the kernelspec of the source notebook stays as the author set it.
+    if refuse_leftovers:
+        leftovers = build_leftovers(nb)
+        if leftovers:
+            raise NotebookLeftoversError(path, leftovers)
     return nb
+
+
+#: Seconds each notebook took in a sequential build of a fresh clone (2 shared cores): only the
+#: order in which `execute_notebooks` starts them (longest first); never a result, never
+#: asserted, and a stale entry costs wall time only. A notebook not listed counts as 30 s.
+EXPECTED_SECONDS = {
+    "16-future-work.ipynb": 179.0, "14-flight-tests.ipynb": 40.0, "11-lq.ipynb": 36.0,
+    "04-system-identification.ipynb": 30.0, "08-model-verification.ipynb": 26.0,
+    "13-closed-loop.ipynb": 11.0, "12-moving-platform.ipynb": 9.0,
+    "03-first-principles.ipynb": 8.5, "06-linearisation.ipynb": 6.0, "10-pid.ipynb": 6.0,
+    "05-nonlinearities.ipynb": 5.0, "A-appendix.ipynb": 3.6, "07-state-space.ipynb": 3.4,
+}
+_UNKNOWN_SECONDS = 30.0
+
+
+def execute_notebooks(paths: Sequence[str | os.PathLike], timeout: int = 600, *, jobs: int = 2,
+                      expected_seconds: dict[str, float] | None = None,
+                      on_done: Callable[[Path, float], None] | None = None,
+                      refuse_leftovers: bool = True,
+                      ) -> list[tuple[nbformat.NotebookNode, float]]:
+    """Execute notebooks ``jobs`` at a time (`execute_notebook` each) and return
+    ``(executed notebook, seconds)`` in the order of ``paths``.
+
+    Notebooks start longest first by ``expected_seconds`` (default `EXPECTED_SECONDS`, by
+    file name), so that the longest does not start last and leave the other worker idle;
+    the order and ``jobs`` change only the wall time, never the outputs. ``seconds`` is the
+    wall time of each notebook (with others running alongside). ``on_done(path, seconds)`` is
+    called from the worker as each finishes. A notebook whose outputs print anything about the
+    build is refused (`build_leftovers`; ``refuse_leftovers=False`` keeps it). When a
+    notebook fails, the others still run to the end, and the error of the first failing
+    notebook in ``paths`` order is raised (`NotebookExecutionError` or
+    `NotebookLeftoversError`), its message ending with the names of any others that failed.
+    """
+    paths = [Path(p) for p in paths]
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ReportError(f"jobs {jobs!r}: must be a whole number >= 1 (notebooks executed at "
+                          "once; 2 on a two-core machine)")
+    expected = EXPECTED_SECONDS if expected_seconds is None else expected_seconds
+    order = sorted(range(len(paths)),
+                   key=lambda i: (-expected.get(paths[i].name, _UNKNOWN_SECONDS), i))
+
+    def run(i):
+        t0 = time.perf_counter()
+        try:
+            nb = execute_notebook(paths[i], timeout=timeout, refuse_leftovers=refuse_leftovers)
+        except ReportError as exc:
+            return exc, time.perf_counter() - t0
+        seconds = time.perf_counter() - t0
+        if on_done is not None:
+            on_done(paths[i], seconds)
+        return nb, seconds
+
+    with ThreadPoolExecutor(max_workers=min(jobs, max(len(paths), 1))) as pool:
+        futures = {i: pool.submit(run, i) for i in order}
+        results = [futures[i].result() for i in range(len(paths))]
+    failed = [(p, r) for p, (r, _) in zip(paths, results) if isinstance(r, ReportError)]
+    if failed:
+        first = failed[0][1]
+        if len(failed) > 1:
+            first.args = (f"{first.args[0]} (also failed: "
+                          f"{', '.join(p.name for p, _ in failed[1:])})",)
+        raise first
+    return results

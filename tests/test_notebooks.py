@@ -30,3 +30,5 @@ def test_notebook_executes(path):
     errors = [o for c in executed.cells if c.cell_type == "code"
               for o in c.get("outputs", []) if o.get("output_type") == "error"]
     assert not errors
+    # paths, timings, progress bars, missing-file notices (the report build refuses them)
+    assert report_execution.build_leftovers(executed) == []
