@@ -188,10 +188,11 @@ ALIGN_GATE = PAD_RADIUS
 #: the hold: half of `PAD_RADIUS`,
 #: leaving the other half for what the final descent adds.
 DESCEND_BUDGET = PAD_RADIUS / 2
-#: [m] Final descent -> abort beyond this margin: `PAD_RADIUS`, where a touchdown would miss
-#: the pad (at two thirds of it the error's own fluctuation aborted more final descents than
-#: it saved, measured); the gap to `DESCEND_BUDGET` is the hysteresis.
-ABORT_BUDGET = PAD_RADIUS
+#: [m] Final descent -> abort beyond this margin: 80 % of `PAD_RADIUS`, short of a miss by
+#: what the error grows in the rest of a final descent. On design seeds (1000 on, 1000
+#: landings at 0.3 m/s) the whole radius missed the pad 11 times, 80 % missed none and two
+#: thirds aborted into more abort loops; the gap to `DESCEND_BUDGET` is the hysteresis.
+ABORT_BUDGET = 0.8 * PAD_RADIUS
 #: The margin counts this many standard deviations of the estimate: 3 sigma (a Gaussian
 #: error stays inside it 99.7 % of the time per axis).
 SIGMAS = 3.0
