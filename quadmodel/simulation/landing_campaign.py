@@ -398,8 +398,8 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
         if not np.all(np.isfinite(x[active])):
             raise LandingCampaignError("a landing's state became non-finite: the plant or "
                                        "controller diverged")
-    table = _judge(ids, p0.m * mass, setup, touch_t, crashed, at_touch, pad_v_touch, pad_xy_touch,
-                   state, airborne_t, surface)
+    table = _judge(ids, p0.m * mass, setup, touch_t, crashed, at_touch, pad_v_touch,
+                   pad_xy_touch, state, airborne_t, surface)
     frames = {r: pd.DataFrame(v, columns=["t", "x", "y", "z", "pad_x", "pad_y", "h",
                                           "phase"]) for r, v in traces.items()}
     return LandingRuns(setup, int(seed), table, frames)
