@@ -51,7 +51,8 @@ __all__ = ["LandingError", "PAD_RADIUS", "MAX_VERTICAL_SPEED", "MAX_HORIZONTAL_S
            "MAX_TILT", "TIMEOUT", "ABORT_LOOP_ABORTS", "Failure", "TouchdownResult",
            "judge_touchdown", "TRACK_HEIGHT", "FINAL_HEIGHT", "HEIGHT_TOLERANCE",
            "ALIGN_GATE", "DESCEND_BUDGET", "ABORT_BUDGET", "SIGMAS", "DWELL",
-           "DESCENT_RATE", "FINAL_DESCENT_RATE", "CLIMB_RATE", "TOUCHDOWN_SETTLE", "FINAL_WINDOW", "HOLD_BUDGET", "HOLD_DWELL",
+           "DESCENT_RATE", "FINAL_DESCENT_RATE", "CLIMB_RATE", "TOUCHDOWN_SETTLE",
+           "FINAL_WINDOW", "HOLD_BUDGET", "HOLD_DWELL",
            "Phase",
            "Observation", "SupervisorState", "Command", "start", "principal_sigma",
            "margin", "step", "PHASES", "SupervisorBatch", "BatchCommand", "start_batch",
@@ -185,8 +186,7 @@ HEIGHT_TOLERANCE = 0.05
 ALIGN_GATE = PAD_RADIUS
 #: [m] Align -> descend when ``|e| + SIGMAS sigma`` (the `margin`) stays below this for
 #: `DWELL`, and descend -> final descent when it has stayed ``<=`` it for `HOLD_DWELL` at
-#: the hold: half of `PAD_RADIUS`,
-#: leaving the other half for what the final descent adds.
+#: the hold: half of `PAD_RADIUS`, leaving the other half for what the final descent adds.
 DESCEND_BUDGET = PAD_RADIUS / 2
 #: [m] Final descent -> abort beyond this margin: 80 % of `PAD_RADIUS`, short of a miss by
 #: what the error grows in the rest of a final descent. On design seeds (1000 on, 1000
@@ -364,11 +364,11 @@ def step(state: SupervisorState, obs: Observation) -> tuple[SupervisorState, Com
     align -> descend when the `margin` has stayed ``<= DESCEND_BUDGET`` for `DWELL`;
     descend -> final descent at `FINAL_HEIGHT` (within `HEIGHT_TOLERANCE`) once the margin
     has stayed ``<= DESCEND_BUDGET`` for `HOLD_DWELL` there and the `window` is
-    ``>= FINAL_WINDOW`` (until then it holds there, out of ground effect); descend -> abort when the margin exceeds `HOLD_BUDGET` and final descent -> abort when it exceeds
-    `ABORT_BUDGET`; final descent -> touchdown at contact; touchdown ->
-    motors off once contact has held for `TOUCHDOWN_SETTLE` (touchdown -> final descent
-    if the skids lift off before); abort -> track back at `TRACK_HEIGHT`. Motors off is
-    final."""
+    ``>= FINAL_WINDOW`` (until then it holds there, out of ground effect); descend -> abort
+    when the margin exceeds `HOLD_BUDGET` and final descent -> abort when it exceeds
+    `ABORT_BUDGET`; final descent -> touchdown at contact; touchdown -> motors off once
+    contact has held for `TOUCHDOWN_SETTLE` (-> final descent if the skids lift off
+    before); abort -> track back at `TRACK_HEIGHT`. Motors off is final."""
     if not isinstance(state, SupervisorState):
         raise LandingError(f"state must be a SupervisorState (from start()), got {state!r}")
     if not isinstance(obs, Observation):

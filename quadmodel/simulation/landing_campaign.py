@@ -66,7 +66,8 @@ from quadmodel.simulation.surface import (LIFT_OFF, Surface, body_axes, earth_ve
 
 __all__ = ["LandingCampaignError", "TASKS", "CONTROLLERS", "START_OFFSET", "MASS_SPREAD",
            "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns", "flight_parameters",
-           "straight_window", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep", "summary",
+           "straight_window", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
+           "summary",
            "figure_landing"]
 
 #: What a run flies: a landing from tracking flight, or a take-off from the pad.
