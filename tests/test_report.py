@@ -186,7 +186,7 @@ def test_outputs_have_figures_tables_and_no_timing(project):
     data = nb.cells[2].outputs[0]["data"]
     assert "<table" in data["text/html"]
     assert r"k\_T" in data["text/latex"] and r"omega\_max" in data["text/latex"]
-    assert "tabular" in data["text/latex"]
+    assert "\\begin{longtable}{lrr}" in data["text/latex"]  # fits: one table
 
 
 def test_execution_is_deterministic(project):
@@ -373,13 +373,38 @@ WIDE_TABLE = (
     "wide"
 )
 
+# Nine columns of short numbers, like the scorecard's compact rows: counted at 0.66 em a
+# character it is wider than an 8 pt line; measured with DejaVu Serif's advance widths it is
+# 0.97 of a 9 pt line (457 pt estimated, 457 pt typeset by xelatex).
+COMPACT_TABLE = (
+    "import numpy as np, pandas as pd\n"
+    "rng = np.random.default_rng(1)\n"
+    "compact = pd.DataFrame(np.round(rng.normal(size=(6, 9)) * 100, 3),\n"
+    "    index=pd.Index(['pitch θ', 'roll φ', 'yaw ψ', 'height z', 'x', 'y'], name='loop'),\n"
+    "    columns=['ω_n rad/s', 'ζ', 't_r [s]', 'M_p [%]', 't_s [s]', 'GM [dB]', 'PM [deg]',\n"
+    "             'report', 'dev. [%]'])\n"
+    "compact.iloc[0, 0] = -123.456\n"
+    "compact"
+)
+FORTY_COLUMNS = (
+    "pd.DataFrame(np.round(rng.normal(size=(5, 40)) * 100, 2),\n"
+    "             columns=[f'c{j:02d}' for j in range(40)])"
+)
+
+
+def _cell_latex(nb, source):
+    cell = next(c for c in nb.cells if c.source == source)
+    return cell.outputs[0]["data"]["text/latex"]
+
 
 @pytest.fixture(scope="module")
 def wide_table_latex(tmp_path_factory):
     """The text/latex output of a 200 x 31 DataFrame, executed with the report's kernel."""
     folder = tmp_path_factory.mktemp("wide")
     path = write_nb(folder / "wide.ipynb", [new_code_cell(WIDE_TABLE),
-                                            new_code_cell("np.arange(1500)")])
+                                            new_code_cell("np.arange(1500)"),
+                                            new_code_cell(COMPACT_TABLE),
+                                            new_code_cell(FORTY_COLUMNS)])
     nb = report_execution.execute_notebook(path, timeout=120)
     return nb, nb.cells[0].outputs[0]["data"]["text/latex"]
 
@@ -400,6 +425,25 @@ def test_wide_long_table_is_longtable_never_below_footnotesize(wide_table_latex)
         assert re.search(r"^0 & ", rows, re.M) and re.search(r"^199 & ", rows, re.M)
     assert any("p{" in spec for spec, _ in tables)  # the long note wraps
     assert "columns 1--" in tex and "of 31" in tex
+
+
+def test_table_that_fits_the_line_is_not_split(wide_table_latex):
+    nb, _ = wide_table_latex
+    tex = _cell_latex(nb, COMPACT_TABLE)
+    assert tex.count("\\begin{longtable}") == 1 and "columns 1" not in tex
+    assert re.search(r"\\(small|footnotesize)\b", tex)
+    assert "-123.456" in tex and "dev. [\\%]" in tex and "pitch θ" in tex
+
+
+def test_table_wider_than_the_line_is_split_into_column_groups(wide_table_latex):
+    nb, _ = wide_table_latex
+    tex = _cell_latex(nb, FORTY_COLUMNS)
+    assert set(re.findall(r"\\(small|footnotesize|normalsize)\b", tex)) == {"footnotesize"}
+    tables = re.findall(r"\\begin\{longtable\}\{[^\n]*\}\n(.*?)\\end\{longtable\}", tex, re.S)
+    assert 2 <= len(tables) <= 4  # about 19 columns of "-123.45" fit an 8 pt line
+    headers = " ".join(re.search(r"\\toprule\n(.*?)\\\\", t).group(1) for t in tables)
+    assert all(headers.count(f"c{j:02d}") == 1 for j in range(40))
+    assert "columns 1--" in tex and tex.count("of 40") == len(tables)
 
 
 def test_long_vectors_are_printed_whole(wide_table_latex):

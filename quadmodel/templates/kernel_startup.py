@@ -43,30 +43,72 @@ def _quadmodel_report_setup():
     # scaling.  A table is a longtable (breaks across pages, header repeated) in \small when it
     # fits the line, else in \footnotesize; long text cells wrap in a paragraph column; a table
     # still wider than the line is split into column groups, each repeating the index.  Widths
-    # are estimated from character counts: DejaVu Serif glyphs average about 0.6 em (digits
-    # 0.64 em, the minus 0.84 em; 0.66 em keeps a margin), and the text width is that of
-    # quadmodel_book.tex.j2 (A4, 22 mm margins).
+    # are measured with the advance widths of the PDF's text font (DejaVu Serif, set in
+    # quadmodel_book.tex.j2), read with matplotlib's FreeType wrapper; kerning is ignored (it
+    # only narrows).  Without that font every character counts 0.66 em (DejaVu Serif's widest
+    # common glyphs: digits 0.64 em; the minus 0.84 em is rare in pandas' output, which prints
+    # a hyphen).  The text width is that of quadmodel_book.tex.j2 (A4, 22 mm margins).
     text_width_pt = (210 - 2 * 22) / 25.4 * 72.27
     sizes = (("small", 9.0), ("footnotesize", 8.0))
-    char_em, sep_em, wrap_chars = 0.66, 0.7, 36  # sep: 2 x \tabcolsep of 0.35 em
+    # sep: 2 x \tabcolsep of 0.35 em (set in _longtable); wrap: width of a paragraph column;
+    # slack: 1 % of the line for what the advance widths miss (rules, rounding)
+    sep_em, wrap_em, slack = 0.7, 20.0, 0.99
+    fallback_em, unknown_em = 0.66, 1.0  # no font; a character the font lacks
+    advance = {}  # character -> advance width in em, or None without the font
 
-    def _label_chars(labels):
-        return max((len(" ".join(map(str, v))) if isinstance(v, tuple) else len(str(v))
-                    for v in labels), default=0)
+    def _font_advances():
+        try:
+            from matplotlib import font_manager, ft2font
+
+            path = font_manager.findfont(font_manager.FontProperties(family="DejaVu Serif"),
+                                         fallback_to_default=False)
+            font = ft2font.FT2Font(path)
+        except Exception:  # no matplotlib or no DejaVu Serif: the conservative estimate
+            return None
+        flags = getattr(getattr(ft2font, "LoadFlags", None), "NO_HINTING", None)
+        if flags is None:  # matplotlib < 3.10
+            flags = ft2font.LOAD_NO_HINTING
+        font.set_size(1000, 72)  # 1000 pt at 72 dpi: advances in 1/1000 em, unhinted
+
+        def em(ch):
+            if not font.get_char_index(ord(ch)):
+                return unknown_em
+            return font.load_char(ord(ch), flags=flags).linearHoriAdvance / 65536 / 1000
+
+        return em
+
+    def _text_em(text):
+        """Width of one line of text in em of its font size."""
+        if "font" not in advance:
+            advance["font"] = _font_advances()
+        em = advance["font"]
+        if em is None:
+            return len(text) * fallback_em
+        total = 0.0
+        for ch in text:
+            if ch not in advance:
+                advance[ch] = em(ch)
+            total += advance[ch]
+        return total
+
+    def _label_em(labels):
+        return max((_text_em(" ".join(map(str, v)) if isinstance(v, tuple) else str(v))
+                    for v in labels), default=0.0)
 
     def _column_ems(cells, kinds):
         """Width in em of each index level and each column, and whether it wraps."""
-        index = [max(_label_chars(cells.index.get_level_values(k)),
-                     len(str(cells.index.names[k] or ""))) * char_em + sep_em
+        index = [max(_label_em(cells.index.get_level_values(k)),
+                     _text_em(str(cells.index.names[k] or ""))) + sep_em
                  for k in range(cells.index.nlevels)]
         cols, wraps = [], []
         for j in range(cells.shape[1]):
             header = cells.columns[j]
-            header = max(map(len, map(str, header))) if isinstance(header, tuple) else len(str(header))
-            body = max((len(v) for v in cells.iloc[:, j]), default=0)
-            wrap = kinds[j] not in "iufcb" and body > wrap_chars
-            chars = max(header, wrap_chars) if wrap else max(header, body)
-            cols.append(chars * char_em + sep_em)
+            header = (max(map(_text_em, map(str, header))) if isinstance(header, tuple)
+                      else _text_em(str(header)))
+            body = max((_text_em(v) for v in cells.iloc[:, j]), default=0.0)
+            wrap = kinds[j] not in "iufcb" and body > wrap_em
+            width = max(header, wrap_em) if wrap else max(header, body)
+            cols.append(width + sep_em)
             wraps.append(wrap)
         return index, cols, wraps
 
@@ -81,7 +123,6 @@ def _quadmodel_report_setup():
         return groups + [current] if current else groups
 
     def _longtable(cells, kinds, wraps, size, note):
-        wrap_em = wrap_chars * char_em
         align = "l" * cells.index.nlevels + "".join(
             f">{{\\raggedright\\arraybackslash}}p{{{wrap_em:.1f}em}}" if w
             else ("r" if k in "iufc" else "l") for k, w in zip(kinds, wraps))
@@ -118,7 +159,7 @@ def _quadmodel_report_setup():
         shape = f"{n_rows} rows $\\times$ {n_cols} columns" if truncated else ""
         index_em, col_em, wraps = _column_ems(cells, kinds)
         for size, pt in sizes:
-            line_em = text_width_pt / pt
+            line_em = slack * text_width_pt / pt
             if sum(index_em) + sum(col_em) <= line_em:
                 return _longtable(cells, kinds, wraps, size, shape)
         groups = _column_groups(index_em, col_em, line_em)  # \footnotesize, the last size
