@@ -4,7 +4,7 @@ refuse build leftovers in their outputs.
 Execution trap: with ``MPLBACKEND=Agg`` in its environment ipykernel does not select the inline
 backend, so figures would silently be missing from the outputs; the kernel start-up file
 (``templates/kernel_startup.py``) switches pyplot to inline. The same file gives DataFrames
-a LaTeX repr with escaped underscores, for the PDF.
+a LaTeX repr with escaped underscores, for the PDF (unscaled longtables of at least 8 pt).
 
 A report prints what the notebooks compute, never how the build went: `build_leftovers` finds
 paths of this machine, wall-clock timings, progress bars, missing-file notices and tracebacks

@@ -8,7 +8,9 @@ instead of relying on MathJax having finished before the page is printed (it nee
 the table of contents carries page numbers and PDF bookmarks, chapters keep the report's own
 chapter numbers and the fonts are embedded vector fonts. Its traps are handled here:
 Unicode Greek needs DejaVu fonts (template), DataFrames need a LaTeX repr with escaped
-underscores (kernel start-up file, `quadmodel.report_execution`), and the template must not
+underscores (kernel start-up file, `quadmodel.report_execution`: longtables of at least 8 pt,
+sized with the DejaVu Serif glyph widths, split into column groups only when wider than the
+line), and the template must not
 be called ``report.tex.j2``.
 """
 

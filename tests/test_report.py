@@ -386,6 +386,17 @@ COMPACT_TABLE = (
     "compact.iloc[0, 0] = -123.456\n"
     "compact"
 )
+# The scorecard's full rows: two text columns beside six short ones, wrapped narrower than
+# their 20 em paragraphs so that the table fits the line instead of being split.
+SCORECARD_ROWS = (
+    "rows = pd.DataFrame({'source': ['ch. 8.1.2 (Fig. 8.3)', 'eq. 11.30'],\n"
+    "    'quantity': ['phase of H_psi at 10 Hz (approx -60 deg at 10 Hz) read off the plot',\n"
+    "                 'discrete poles of the LQ loop with observer, sixteen printed values'],\n"
+    "    'evidence': ['arithmetic', 'recomputed'], 'published': [-60.0, 0.87],\n"
+    "    'computed': [-155.382, 0.8712], 'tolerance': [5.0, 0.01],\n"
+    "    'widened': [True, False], 'verdict': ['deviates', 'reproduces']})\n"
+    "rows"
+)
 FORTY_COLUMNS = (
     "pd.DataFrame(np.round(rng.normal(size=(5, 40)) * 100, 2),\n"
     "             columns=[f'c{j:02d}' for j in range(40)])"
@@ -404,7 +415,8 @@ def wide_table_latex(tmp_path_factory):
     path = write_nb(folder / "wide.ipynb", [new_code_cell(WIDE_TABLE),
                                             new_code_cell("np.arange(1500)"),
                                             new_code_cell(COMPACT_TABLE),
-                                            new_code_cell(FORTY_COLUMNS)])
+                                            new_code_cell(FORTY_COLUMNS),
+                                            new_code_cell(SCORECARD_ROWS)])
     nb = report_execution.execute_notebook(path, timeout=120)
     return nb, nb.cells[0].outputs[0]["data"]["text/latex"]
 
@@ -433,6 +445,15 @@ def test_table_that_fits_the_line_is_not_split(wide_table_latex):
     assert tex.count("\\begin{longtable}") == 1 and "columns 1" not in tex
     assert re.search(r"\\(small|footnotesize)\b", tex)
     assert "-123.456" in tex and "dev. [\\%]" in tex and "pitch θ" in tex
+
+
+def test_long_text_column_wraps_narrower_instead_of_splitting(wide_table_latex):
+    nb, _ = wide_table_latex
+    tex = _cell_latex(nb, SCORECARD_ROWS)
+    assert tex.count("\\begin{longtable}") == 1 and "columns 1" not in tex
+    widths = [float(w) for w in re.findall(r"p\{([\d.]+)em\}", tex)]
+    assert len(widths) == 2 and all(8.0 <= w < 20.0 for w in widths)  # source, quantity
+    assert "ch. 8.1.2 (Fig. 8.3)" in tex and "reproduces" in tex
 
 
 def test_table_wider_than_the_line_is_split_into_column_groups(wide_table_latex):

@@ -50,9 +50,10 @@ def _quadmodel_report_setup():
     # a hyphen).  The text width is that of quadmodel_book.tex.j2 (A4, 22 mm margins).
     text_width_pt = (210 - 2 * 22) / 25.4 * 72.27
     sizes = (("small", 9.0), ("footnotesize", 8.0))
-    # sep: 2 x \tabcolsep of 0.35 em (set in _longtable); wrap: width of a paragraph column;
+    # sep: 2 x \tabcolsep of 0.35 em (set in _longtable); wrap: widest paragraph column, and
+    # the narrowest one a text column is wrapped to when the table is wider than the line;
     # slack: 1 % of the line for what the advance widths miss (rules, rounding)
-    sep_em, wrap_em, slack = 0.7, 20.0, 0.99
+    sep_em, wrap_em, min_wrap_em, slack = 0.7, 20.0, 8.0, 0.99
     fallback_em, unknown_em = 0.66, 1.0  # no font; a character the font lacks
     advance = {}  # character -> advance width in em, or None without the font
 
@@ -96,21 +97,40 @@ def _quadmodel_report_setup():
                     for v in labels), default=0.0)
 
     def _column_ems(cells, kinds):
-        """Width in em of each index level and each column, and whether it wraps."""
+        """Width in em of each index level and each column, its paragraph width (None: no
+        wrap) and the narrowest it may be wrapped to (8 em, its header or its longest word)."""
         index = [max(_label_em(cells.index.get_level_values(k)),
                      _text_em(str(cells.index.names[k] or ""))) + sep_em
                  for k in range(cells.index.nlevels)]
-        cols, wraps = [], []
+        cols, wraps, floors = [], [], []
         for j in range(cells.shape[1]):
             header = cells.columns[j]
             header = (max(map(_text_em, map(str, header))) if isinstance(header, tuple)
                       else _text_em(str(header)))
             body = max((_text_em(v) for v in cells.iloc[:, j]), default=0.0)
-            wrap = kinds[j] not in "iufcb" and body > wrap_em
-            width = max(header, wrap_em) if wrap else max(header, body)
+            text = kinds[j] not in "iufcb"
+            width = max(header, min(body, wrap_em)) if text else max(header, body)
             cols.append(width + sep_em)
-            wraps.append(wrap)
-        return index, cols, wraps
+            wraps.append(width if width < body else None)
+            if text and body > min_wrap_em:  # no narrower than its longest word
+                word = max((_text_em(w) for v in cells.iloc[:, j] for w in v.split()),
+                           default=0.0)
+                floors.append(min(max(header, min_wrap_em, word), width) + sep_em)
+            else:
+                floors.append(width + sep_em)
+        return index, cols, wraps, floors
+
+    def _narrowed(index_em, cols, wraps, floors, line_em):
+        """Text columns wrapped narrower, each in proportion to its slack above its floor,
+        until the table fits the line or every one is at its floor."""
+        over = sum(index_em) + sum(cols) - line_em
+        room = sum(c - f for c, f in zip(cols, floors))
+        if over <= 0 or room <= 0:
+            return cols, wraps
+        take = min(over, room) / room
+        narrow = [c - (c - f) * take for c, f in zip(cols, floors)]
+        wraps = [n - sep_em if n < c else w for n, c, w in zip(narrow, cols, wraps)]
+        return narrow, wraps
 
     def _column_groups(index_em, col_em, line_em):
         groups, current, used = [], [], sum(index_em)
@@ -124,7 +144,7 @@ def _quadmodel_report_setup():
 
     def _longtable(cells, kinds, wraps, size, note):
         align = "l" * cells.index.nlevels + "".join(
-            f">{{\\raggedright\\arraybackslash}}p{{{wrap_em:.1f}em}}" if w
+            f">{{\\raggedright\\arraybackslash}}p{{{w:.1f}em}}" if w is not None
             else ("r" if k in "iufc" else "l") for k, w in zip(kinds, wraps))
         body = cells.to_latex(escape=True, index=True, column_format=align, longtable=True)
         return (f"\\begingroup\\{size}\\setlength{{\\tabcolsep}}{{0.35em}}%\n" + body
@@ -157,18 +177,22 @@ def _quadmodel_report_setup():
                 cells = pd.concat([head, tail])
             truncated = True
         shape = f"{n_rows} rows $\\times$ {n_cols} columns" if truncated else ""
-        index_em, col_em, wraps = _column_ems(cells, kinds)
+        index_em, natural, natural_wraps, floors = _column_ems(cells, kinds)
         for size, pt in sizes:
             line_em = slack * text_width_pt / pt
+            col_em, wraps = _narrowed(index_em, natural, natural_wraps, floors, line_em)
             if sum(index_em) + sum(col_em) <= line_em:
                 return _longtable(cells, kinds, wraps, size, shape)
-        groups = _column_groups(index_em, col_em, line_em)  # \footnotesize, the last size
+        # \footnotesize, the last size: groups of columns at their narrowest, then each
+        # group's text columns as wide as its line allows
+        groups = _column_groups(index_em, col_em, line_em)
         parts = []
         for g in groups:
             what = (f"columns {g[0] + 1}" + (f"--{g[-1] + 1}" if len(g) > 1 else "")
                     + f" of {cells.shape[1]}")
-            parts.append(_longtable(cells.iloc[:, g], [kinds[j] for j in g],
-                                    [wraps[j] for j in g], size,
+            _, wraps = _narrowed(index_em, [natural[j] for j in g],
+                                 [natural_wraps[j] for j in g], [floors[j] for j in g], line_em)
+            parts.append(_longtable(cells.iloc[:, g], [kinds[j] for j in g], wraps, size,
                                     what + (f"; {shape}" if shape else "")))
         return "\n".join(parts)
 
