@@ -227,6 +227,10 @@ def execute_notebook(path: str | os.PathLike, timeout: int = 600, *,
             reason = re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", reason)  # traceback colours
             raise NotebookExecutionError(path, index, len(nb.cells), source, reason) from exc
     # Deterministic metadata: the kernelspec of the source notebook stays as the author set it.
+    # How the kernel chunks a cell's stdout depends on the machine's load: one stream each.
+    from nbconvert.preprocessors import CoalesceStreamsPreprocessor
+
+    nb, _ = CoalesceStreamsPreprocessor().preprocess(nb, {})
     if refuse_leftovers:
         leftovers = build_leftovers(nb)
         if leftovers:

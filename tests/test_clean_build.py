@@ -247,3 +247,13 @@ def test_execute_notebooks_runs_kernels_side_by_side_and_refuses_leftovers(tmp_p
         report_execution.execute_notebooks([clean, dirty], jobs=2)
     kept = report_execution.execute_notebooks([dirty], refuse_leftovers=False)
     assert kept[0][0].cells[0].outputs[0].text.strip() == str(tmp_path)
+
+
+def test_execute_notebook_gives_one_stream_per_cell_whatever_the_load(tmp_path):
+    """A flush between prints splits stdout in two outputs; the build merges them, so the
+    executed notebook does not depend on when the kernel flushed."""
+    path = tmp_path / "03-split.ipynb"
+    nbformat.write(_notebook("import time\nprint('a', flush=True)\ntime.sleep(0.5)\nprint('b')"),
+                   path)
+    outputs = report_execution.execute_notebook(path).cells[0].outputs
+    assert [(o.output_type, o.name, o.text) for o in outputs] == [("stream", "stdout", "a\nb\n")]
