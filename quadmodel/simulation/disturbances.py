@@ -54,6 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadmodel.control.frames import body_from_earth
 from quadmodel.model import nonlinear
 
 try:
@@ -259,13 +260,9 @@ class DisturbedPlant:
             S = S - ((P[9] * t + P[8]) * t + P[7]) * t
         thrust = ((P[6] * S + P[5]) * S + P[4]) * S + P[3]
         dT = (ground.thrust - 1.0) * thrust
-        phi, theta, psi = x[:, 3], x[:, 4], x[:, 5]
-        sf, cf, st, ct_ = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
-        sp_, cp = np.sin(psi), np.cos(psi)
         # Thrust acts along -z_b: its earth components are minus the third row of bC_e.
-        self.f[0, :, 0] -= dT * (sf * sp_ + cf * st * cp)
-        self.f[0, :, 1] -= dT * (-sf * cp + cf * st * sp_)
-        self.f[0, :, 2] -= dT * cf * ct_
+        z_b = body_from_earth(x[:, 3], x[:, 4], x[:, 5])[:, 2]
+        self.f[0] -= dT[:, None] * z_b
         # tau = factor l F per rotor (F = thrust / 4); a slowly varying torque on the
         # identified attitude dynamics omega'' = -a1 omega' - a0 omega + b0 S is the stick
         # offset a1 tau / (I b0) (see GroundLoad).

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadmodel.control.frames import body_from_earth
 from quadmodel.model import ground_effect
 from quadmodel.model.parameters import Parameters
 from quadmodel.simulation import disturbances
@@ -26,24 +27,13 @@ __all__ = ["LIFT_OFF", "body_axes", "earth_velocity", "Pose", "Surface", "rest_o
 def body_axes(x):
     """The body x, y, z axes in the earth frame (the rows of bC_e, eq. 3.4), each
     ``(B, 3)``: what the hubs and the skids are placed with."""
-    sf, cf = np.sin(x[:, 3]), np.cos(x[:, 3])
-    st, ct_ = np.sin(x[:, 4]), np.cos(x[:, 4])
-    sp_, cp = np.sin(x[:, 5]), np.cos(x[:, 5])
-    return (np.column_stack([ct_ * cp, ct_ * sp_, -st]),
-            np.column_stack([-cf * sp_ + sf * st * cp, cf * cp + sf * st * sp_, sf * ct_]),
-            np.column_stack([sf * sp_ + cf * st * cp, -sf * cp + cf * st * sp_, cf * ct_]))
+    bCe = body_from_earth(x[:, 3], x[:, 4], x[:, 5])
+    return bCe[:, 0], bCe[:, 1], bCe[:, 2]
 
 
 def earth_velocity(x):
-    """Earth-frame velocity ``eC_b v`` ``(B, 3)`` (the kernel's position derivative)."""
-    sf, cf = np.sin(x[:, 3]), np.cos(x[:, 3])
-    st, ct_ = np.sin(x[:, 4]), np.cos(x[:, 4])
-    sp_, cp = np.sin(x[:, 5]), np.cos(x[:, 5])
-    v1, v2, v3 = x[:, 6], x[:, 7], x[:, 8]
-    return np.column_stack([
-        ct_ * cp * v1 + (-cf * sp_ + sf * st * cp) * v2 + (sf * sp_ + cf * st * cp) * v3,
-        ct_ * sp_ * v1 + (cf * cp + sf * st * sp_) * v2 + (-sf * cp + cf * st * sp_) * v3,
-        -st * v1 + sf * ct_ * v2 + cf * ct_ * v3])
+    """Earth-frame velocity ``eC_b v`` ``(B, 3)`` of the body velocities ``v1, v2, v3``."""
+    return np.einsum("bji,bj->bi", body_from_earth(x[:, 3], x[:, 4], x[:, 5]), x[:, 6:9])
 
 
 class Surface:
