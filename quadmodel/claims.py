@@ -20,7 +20,7 @@ import pandas as pd
 from scipy import stats
 from scipy.optimize import linear_sum_assignment
 
-from quadmodel.model import calibration, forces, linear
+from quadmodel.model import calibration, forces, linear, spectrum
 from quadmodel.control import closedloop, loop_metrics, lq
 from quadmodel.identification import experiments, sysid
 from quadmodel.model.parameters import Parameters
@@ -76,7 +76,7 @@ _TABLE_A2_ROUNDING = (0.00005, 0.005)
 
 
 def _tf_poles(axis: str) -> Callable[[Parameters], np.ndarray]:
-    return lambda q: linear.attitude_tf(axis, q).poles()
+    return lambda q: spectrum.poles(linear.attitude_tf(axis, q))
 
 
 def _real_if_close(values: np.ndarray) -> list:
@@ -168,7 +168,7 @@ def _yaw_phase_10hz(p: Parameters) -> Computed:
 
 
 def _discrete_poles(p: Parameters) -> np.ndarray:
-    return np.linalg.eigvals(linear.discrete(p).A)
+    return spectrum.eigenvalues(linear.discrete(p).A)
 
 
 def _discrete_poles_entry(p: Parameters) -> Computed:
@@ -242,7 +242,7 @@ def _gain_entry(entry_id: str) -> Callable[[Parameters], Computed]:
 def _observer_poles(p: Parameters) -> Computed:
     disc = linear.discrete(p)
     L = lq.design(p).L
-    return Computed(_real_if_close(np.linalg.eigvals(disc.A - L @ disc.C)))
+    return Computed(_real_if_close(spectrum.eigenvalues(disc.A - L @ disc.C)))
 
 
 def _observer_speed(p: Parameters) -> Computed:
@@ -259,7 +259,7 @@ def _observer_speed(p: Parameters) -> Computed:
 def _printed_L_poles(p: Parameters) -> Computed:
     L = pd.read_csv(DATA / "printed" / "eq_11_32_L.csv", header=None, comment="#").to_numpy()
     disc = linear.discrete(p)
-    return Computed(_real_if_close(np.linalg.eigvals(disc.A - L @ disc.C)))
+    return Computed(_real_if_close(spectrum.eigenvalues(disc.A - L @ disc.C)))
 
 
 # --- ch. 13 -------------------------------------------------------------------------------

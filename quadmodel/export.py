@@ -6,7 +6,7 @@ import numpy as np
 
 from quadmodel.errors import QuadmodelError
 from quadmodel.control import closedloop, design_check
-from quadmodel.model import linear
+from quadmodel.model import linear, spectrum
 from quadmodel.model.parameters import Parameters
 
 __all__ = ["ExportError", "model_document"]
@@ -58,5 +58,5 @@ def model_document(p: Parameters | None = None) -> dict:
         "L": _matrix(d.L, "L"),
         "observer_poles": _complex_list(d.observer_poles),
         "regulator_poles": _complex_list(d.regulator_poles),
-        "closed_loop_poles": _complex_list(closedloop.Loop(p, d, "intended").closed_loop().poles()),
+        "closed_loop_poles": _complex_list(spectrum.poles(closedloop.Loop(p, d, "intended").closed_loop())),
     }

@@ -45,11 +45,19 @@ def _narrowest_em(frame, m):
     return sum(index) + sum(floors)
 
 
+#: [em] How far inside the line the compact table must stay: another machine may round a
+#: shown value's last digit differently or give a near-zero value the other sign, which
+#: changes a cell by at most one glyph (DejaVu Serif's widest, the minus, is 0.84 em).
+#: Eigenvalue lists are shown in `spectrum.canonical_order`, so their first element is the
+#: same everywhere.
+LAYOUT_MARGIN_EM = 1.0
+
+
 def test_compact_scorecard_fits_one_a4_line_at_8pt(build_latex, rows):
     latex, m = build_latex
     frame = scorecard.to_compact_frame(rows)
     line_em = m["slack"] * m["text_width_pt"] / dict(m["sizes"])["footnotesize"]
-    assert _narrowest_em(frame, m) <= line_em
+    assert _narrowest_em(frame, m) <= line_em - LAYOUT_MARGIN_EM
     # the old layout (a numbered index beside the id, unabbreviated words) did not fit
     wide = frame.reset_index().assign(verdict=[r.verdict for r in rows])
     assert _narrowest_em(wide, m) > line_em

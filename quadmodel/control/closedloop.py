@@ -80,7 +80,7 @@ from quadmodel.control import lq
 from quadmodel.control.loop_metrics import (DiskMargin, bandwidth, count_zeros, db,
                                             default_omega, disk_margin_and_peaks, evaluator)
 from quadmodel.errors import QuadmodelError
-from quadmodel.model import linear
+from quadmodel.model import linear, spectrum
 from quadmodel.model.parameters import Parameters, parameters_or_default
 
 __all__ = ["REFERENCE_NAMES", "REFERENCED", "INTEGRATORS", "INTEGRAL_STATES",
@@ -326,9 +326,9 @@ class Loop:
         (Eq. 11.34-11.37 print ``Phi + Gamma K``: with ``u = -K x`` of eq. 11.3 it is
         ``Phi - Gamma K``.)"""
         b = self.blocks
-        cl = np.linalg.eigvals(_assemble(b, True, False).A)
-        reg = np.linalg.eigvals(regulator_matrix(b))
-        obs = np.linalg.eigvals(b.Phi - b.L @ b.H)
+        cl = spectrum.eigenvalues(_assemble(b, True, False).A)
+        reg = spectrum.eigenvalues(regulator_matrix(b))
+        obs = spectrum.eigenvalues(b.Phi - b.L @ b.H)
         union = np.concatenate([reg, obs])
         cost = np.abs(cl[:, None] - union[None, :])
         rows, cols = linear_sum_assignment(cost)
@@ -441,7 +441,7 @@ class Loop:
 
     def channel_zeros(self, axis: str = "x") -> np.ndarray:
         """Zeros of the minimal SISO channel ``r_axis -> axis`` (`tracking`)."""
-        return np.asarray(ct.zeros(self.tracking(axis)))
+        return spectrum.zeros(self.tracking(axis))
 
     def mimo_zeros(self, outputs=REFERENCED) -> np.ndarray:
         """Transmission zeros of ``r -> outputs`` (four outputs, a square system): invariant
@@ -456,7 +456,7 @@ class Loop:
         sys = self.closed_loop(observer=False)
         rows = [linear.OUTPUT_NAMES.index(o) for o in outputs]
         sub = ct.minreal(sys[rows, :], tol=1e-10, verbose=False)
-        z = np.asarray(ct.zeros(sub))
+        z = spectrum.zeros(sub)
         return z[np.isfinite(z)]
 
 

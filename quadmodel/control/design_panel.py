@@ -24,7 +24,7 @@ import numpy as np
 from quadmodel.control import closedloop, lq
 from quadmodel.control.pid import STICK_LIMIT  # Table 1.1's +-100, one definition
 from quadmodel.errors import QuadmodelError
-from quadmodel.model import forces, linear
+from quadmodel.model import forces, linear, spectrum
 from quadmodel.model.parameters import Parameters, finite_number
 
 __all__ = ["STICK_LIMIT", "DISTURBANCE", "HORIZON", "DesignPanelError", "Knobs", "report_knobs",
@@ -193,8 +193,8 @@ def evaluate(knobs: Knobs, base: Parameters | None = None, horizon: float = HORI
     return Evaluation(knobs, p, d, t, *(np.asarray(v, dtype=float) for v in (
         out["x"][row("x")], out["z"][row("z")], out["x"][row("S_theta")],
         s_hover - out["z"][row("F_z")] / slope, out["d"][row("x")])),
-        np.linalg.eigvals(closedloop.regulator_matrix(b)),
-        np.linalg.eigvals(b.Phi - b.L @ b.H), noise)
+        spectrum.eigenvalues(closedloop.regulator_matrix(b)),
+        spectrum.eigenvalues(b.Phi - b.L @ b.H), noise)
 
 
 def _stick_noise(cl: ct.StateSpace, b: closedloop.Blocks, variance: float) -> np.ndarray:

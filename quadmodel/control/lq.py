@@ -17,7 +17,7 @@ from scipy.optimize import least_squares
 
 from quadmodel.errors import QuadmodelError
 from quadmodel import published
-from quadmodel.model import linear
+from quadmodel.model import linear, spectrum
 from quadmodel.model.parameters import Parameters
 
 __all__ = ["H_R", "DesignError", "RICCATI_FAILURE", "ValueIteration", "value_iteration", "reference_augmented",
@@ -156,7 +156,7 @@ def reference_design(disc: ct.StateSpace, Q2, Q1e: np.ndarray, H_r: np.ndarray =
     M = np.eye(n * r) - np.kron(np.eye(r), Acl.T)
     S_sr = np.linalg.solve(M, rhs.reshape(-1, order="F")).reshape((n, r), order="F")
     Kr = np.linalg.solve(Q2 + B.T @ S @ B, B.T @ S_sr)
-    return ReferenceDesign(np.asarray(Ks), Kr, Q1e, Q2, np.asarray(poles))
+    return ReferenceDesign(np.asarray(Ks), Kr, Q1e, Q2, spectrum.canonical_order(poles))
 
 
 #: The four rows of eq. 11.56 in ``data/published.toml`` (one entry per row).
@@ -235,7 +235,7 @@ def algorithm_1_reference(disc: ct.StateSpace, Q2, Q1e: np.ndarray, H_r: np.ndar
     n = disc.A.shape[0]
     Ks, Kr = vi.K[:, :n], vi.K[:, n:]
     return ReferenceDesign(Ks, Kr, Q1e, np.atleast_2d(np.asarray(Q2, dtype=float)),
-                           np.linalg.eigvals(disc.A - disc.B @ Ks))
+                           spectrum.eigenvalues(disc.A - disc.B @ Ks))
 
 
 def _q2_diagonal(q2) -> np.ndarray:
@@ -474,7 +474,7 @@ def kalman_gain(disc: ct.StateSpace, noise: NoiseModel) -> tuple[np.ndarray, np.
                           "(a mode without process noise or not seen by the Vicon outputs: "
                           "kf_sigma_stick, kf_sigma_fz, dist_sigma_*, vicon_variance; "
                           f"{type(exc).__name__})") from None
-    return np.asarray(L), np.asarray(M), np.asarray(poles)
+    return np.asarray(L), np.asarray(M), spectrum.canonical_order(poles)
 
 
 @dataclass(frozen=True)
