@@ -8,6 +8,7 @@ import re
 import subprocess
 import sys
 
+import control as ct
 import numpy as np
 import pytest
 
@@ -127,8 +128,13 @@ def test_the_default_designs_pass_and_are_the_designs_used():
                                                                      r"\(default 2\)"),
     ({"q2_phi": 15.0}, "closed loop of ch. 13", r"q2_phi=15 \(default 0.0015\)"),
     ({"pid_kp_x": 0.6}, "PID loop of ch. 10", r"pid_kp_x=0.6 \(default 0.2\)"),
-    ({"a0_psi": 1e6}, r"Riccati equation \(eq. 11.18-11.19\) has no stabilising", "a0_psi=1e"
-                                                                                 r"\+06"),
+    # sqrt(1e6) = 1000 rad/s against pi/T = 314 rad/s: whether a Riccati solver still
+    # returns a gain for it depends on the machine's last bits; the sampling check does not.
+    ({"a0_psi": 1e6}, r"psi rate loop of eq. 4.6 oscillates at 999.9 rad/s, at or above the "
+                      r"Nyquist frequency pi/T = 314.2 rad/s", r"a0_psi=1e\+06"),
+    ({"T": 0.02, "pid_cutoff_hz": 12.5, "a0_phi": 2.6e4},
+     r"phi rate loop of eq. 4.4 oscillates at 157.7 rad/s, at or above the Nyquist frequency "
+     r"pi/T = 157.1", r"a0_phi=26000 \(default 870.6\), T=0.02 \(default 0.01\)"),
 ])
 def test_an_unworkable_design_is_refused_naming_the_parameter(overrides, where, blamed):
     p = Parameters().replace(**overrides)
@@ -137,6 +143,25 @@ def test_an_unworkable_design_is_refused_naming_the_parameter(overrides, where, 
     assert "\n" not in str(info.value)
     assert re.search("most likely " + blamed, str(info.value))
     assert "back towards the default" in str(info.value)
+
+
+def test_a_riccati_equation_without_stabilising_solution_is_refused():
+    """A mode that no input moves and that is unstable (z = 1.5) has no stabilising
+    solution on any machine: the refusal is structural, not a matter of rounding."""
+    disc = ct.ss(np.diag([1.5, 0.5]), np.array([[0.0], [1.0]]), np.eye(2), 0, 0.01)
+    with pytest.raises(DesignError, match=r"Riccati equation \(eq. 11.18-11.19\) has no "
+                                          r"stabilising solution"):
+        lq.reference_design(disc, np.eye(1), np.eye(2), np.eye(2))
+
+
+def test_a_riccati_failure_is_blamed_on_the_overridden_parameters(monkeypatch):
+    def unsolvable(*args, **kwargs):
+        raise DesignError(lq.RICCATI_FAILURE + " (ArithmeticError)")
+
+    monkeypatch.setattr(lq, "reference_design", unsolvable)
+    with pytest.raises(DesignError, match=r"no stabilising solution.*most likely "
+                                          r"q1e_x=7e\+06 \(default 7\)"):
+        design_check.check_lq(Parameters().replace(q1e_x=7e6))
 
 
 def test_a_gain_of_zero_is_called_marginally_stable():

@@ -1,6 +1,7 @@
 """Is a design fit to write or use? Finite gains and every closed-loop pole strictly inside
 the unit circle, or a `DesignError` naming the parameters that most likely caused it.
 
+`check_sampling` checks that the sample time resolves the attitude modes of eq. 4.4-4.6.
 `check_lq` checks the ch. 11 design of a `Parameters`: the Riccati and pole-placement steps
 succeed, the gains are finite, and the poles of the state feedback ``Phi - Gamma Ks``
 (eq. 11.37), of the observer ``Phi - L H`` (Algorithm 2) and of the full ch. 13 loop (plant,
@@ -26,7 +27,7 @@ from quadmodel.model import linear
 from quadmodel.model.parameters import ParameterError, Parameters, changed, valid_range
 
 __all__ = ["DesignError", "PLANT", "LQ_STATE_FEEDBACK", "LQ_OBSERVER", "LQ_LOOP", "PID_LOOP",
-           "check_lq", "check_pid", "check_rounding_box", "check"]
+           "check_sampling", "check_lq", "check_pid", "check_rounding_box", "check"]
 
 #: The parameters of the linear plant (eq. 7.21-7.35), on which every design depends.
 PLANT = ("b0_phi", "a1_phi", "a0_phi", "b0_theta", "a1_theta", "a0_theta", "b0_psi",
@@ -70,6 +71,28 @@ def _stable(what: str, radius: float, p: Parameters, depends_on, overridden) -> 
                           f"{_blame(p, depends_on, overridden)}")
 
 
+def check_sampling(p: Parameters | None = None, overridden=None) -> None:
+    """The attitude rate loops of eq. 4.4-4.6 must oscillate below the Nyquist frequency
+    ``pi / T`` of the sample time: the ZOH model of a mode at or above it aliases onto a
+    slower one, and at multiples of ``pi / T`` the sampled pair loses controllability
+    (pathological sampling), so no sampled-data design of it means anything. Whether a
+    Riccati solver still returns a gain there depends on the last bits of the machine; this
+    check does not. Raises `DesignError` naming the axis, both frequencies and the likely
+    parameters."""
+    p = Parameters() if p is None else p
+    nyquist = np.pi / p.T
+    for axis, equation in zip(linear.AXES, ("4.4", "4.5", "4.6")):
+        _, a1, a0 = p.transfer_function(axis)
+        omega_d = float(np.sqrt(max(a0 - a1 ** 2 / 4.0, 0.0)))
+        if omega_d >= nyquist:
+            names = (f"a1_{axis}", f"a0_{axis}", "T")
+            raise DesignError(
+                f"the {axis} rate loop of eq. {equation} oscillates at {omega_d:.4g} rad/s, "
+                f"at or above the Nyquist frequency pi/T = {nyquist:.4g} rad/s of T = "
+                f"{p.T:g} s: sampled, it aliases, so no sampled-data design of it is "
+                f"meaningful; {_blame(p, names, overridden)}")
+
+
 def check_lq(p: Parameters | None = None, overridden=None,
              integrators: tuple[str, ...] = ("intended",)) -> lq.Design:
     """The ch. 11 design of `p` (`lq.design`), checked as the module docstring says, for the
@@ -77,6 +100,7 @@ def check_lq(p: Parameters | None = None, overridden=None,
     parameters the user set (default: those that differ from the defaults). Raises
     `DesignError` naming the likely parameters and the fix."""
     p = Parameters() if p is None else p
+    check_sampling(p, overridden)
     try:
         d = lq.design(p)
     except DesignError as exc:
@@ -101,6 +125,7 @@ def check_pid(p: Parameters | None = None, overridden=None) -> None:
     """The linearised PID loop of ch. 10 (`pid.pid_closed_loop`) of `p`: every pole inside
     the unit circle, or `DesignError` as `check_lq`."""
     p = Parameters() if p is None else p
+    check_sampling(p, overridden)
     try:
         A = pid.pid_closed_loop(p).A
     except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
