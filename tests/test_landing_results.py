@@ -1,6 +1,8 @@
 """The committed landing Monte Carlo (``data/landing/campaigns.csv`` and ``turbulence.csv``,
-`make landing-results`) is what the code flies: a slice re-flown matches it bit for bit,
-and its header names the command, seed and code version."""
+`make landing-results`) is what the code flies: a slice re-flown matches it (on the machine
+that wrote it bit for bit, elsewhere as `landing_results.compare_runs` allows: the same
+events, measures within rounding, at most a few runs changed and only at a criterion's
+edge), and its header names the command, seed and code version."""
 
 from pathlib import Path
 
@@ -13,7 +15,7 @@ from quadmodel.simulation.calibrate import load_calibrated
 
 RESULTS = Path(__file__).resolve().parent.parent / "data" / "landing" / "campaigns.csv"
 #: A run's row does not depend on its batch (`tests/test_landing_batches.py`), so any
-#: slice of the file re-flies alone, bit for bit: these lie inside `run_landings`'s chunks
+#: slice of the file re-flies alone: these lie inside `run_landings`'s chunks
 #: of `LC.CHUNK` and hold runs whose final phase did depend on the batch before (0.3 m/s
 #: run 722, ge_turbulence 1 run 289: their batches ended before their settle time did).
 SLICES = {"0.3 m/s": range(700, 750), "take-off": range(100, 150), "turbulence": range(270, 300)}
@@ -42,7 +44,7 @@ def test_header_names_command_seed_and_version(campaigns):
 @pytest.mark.parametrize("fields, name", [(LR.CAMPAIGNS[2], "0.3 m/s"),
                                           (LR.CAMPAIGNS[5], "take-off")],
                          ids=["0.3 m/s", "take-off"])
-def test_a_reflown_slice_matches_the_file_bit_for_bit(campaigns, fields, name):
+def test_a_reflown_slice_matches_the_file(campaigns, fields, name):
     _, table = campaigns
     setup, runs = LC.LandingSetup(**fields), SLICES[name]
     mine = table[(table.task == setup.task) & (table.speed == setup.speed)
@@ -51,7 +53,7 @@ def test_a_reflown_slice_matches_the_file_bit_for_bit(campaigns, fields, name):
     flown = LC.fly_landings(setup, runs, 0).table
     mine = mine[list(flown.columns)].reset_index(drop=True)
     assert mine["run"].tolist() == list(runs)
-    pd.testing.assert_frame_equal(labels(mine), labels(flown), check_exact=True)
+    assert LR.compare_runs(mine, flown).problems() == []
     assert flown["success"].sum() > 0.9 * len(runs)
 
 
@@ -68,7 +70,7 @@ def test_campaign_runs_is_the_file_slice_of_one_setup(campaigns):
         LR.campaign_runs(RESULTS.parent / "turbulence.csv", LC.LandingSetup(speed=0.3))
 
 
-def test_the_turbulence_file_reflies_bit_for_bit():
+def test_the_turbulence_file_reflies():
     path = RESULTS.parent / "turbulence.csv"
     meta, table = LR.read_campaigns(path)
     assert meta["seed"] == "0" and meta["runs"] == "300" and meta["code version"]
@@ -79,9 +81,10 @@ def test_the_turbulence_file_reflies_bit_for_bit():
                             params=load_calibrated().replace(ge_turbulence=g)).table
     mine = runs.table.iloc[tail.start:tail.stop].reset_index(drop=True)
     assert mine["run"].tolist() == list(tail)
-    pd.testing.assert_frame_equal(labels(mine), labels(flown), check_exact=True)
+    assert LR.compare_runs(mine, flown).problems() == []
 
 
+@pytest.mark.slow
 def test_write_campaigns_round_trips_through_read_and_campaign_runs(tmp_path):
     path, fields = tmp_path / "campaigns.csv", LR.CAMPAIGNS[2]
     LR.write_campaigns(path, 3, 5, version="abc1234", campaigns=(fields,))
@@ -94,3 +97,64 @@ def test_write_campaigns_round_trips_through_read_and_campaign_runs(tmp_path):
     runs, flown = LR.campaign_runs(path, setup), LC.fly_landings(setup, 3, 5).table
     assert runs.seed == 5
     pd.testing.assert_frame_equal(labels(runs.table), labels(flown), check_exact=True)
+
+
+# --- the comparison itself: what it lets through and what it catches ---------------------
+
+def _table(n=20):
+    """A runs table of `n` clean landings, well inside every criterion."""
+    return pd.DataFrame({
+        "run": range(n), "mass": 0.4, "success": True, "failure": None, "time": 8.0,
+        "offset_x": 0.02, "offset_y": -0.01, "v_rel_x": 0.05, "v_rel_y": 0.0, "v_rel_z": 0.3,
+        "roll": 0.01, "pitch": 0.0, "aborts": 0, "floor_contact": False, "phase": "motors off"})
+
+
+def test_identical_runs_compare_exactly_and_inputs_stay():
+    a = _table()
+    before = a.copy()
+    c = LR.compare_runs(a, a.copy())
+    assert c.problems() == [] and c.changed == () and set(c.worst.values()) == {0.0}
+    pd.testing.assert_frame_equal(a, before)
+
+
+def test_rounding_passes_and_a_real_difference_is_caught():
+    a, b = _table(), _table()
+    b["offset_x"] += 1e-11                       # what another BLAS kernel gives
+    assert LR.compare_runs(a, b).problems() == []
+    b.loc[3, "v_rel_z"] += 1e-6                  # a change of the physics, not rounding
+    assert any("v_rel_z differs" in p for p in LR.compare_runs(a, b).problems())
+
+
+def test_a_file_read_back_compares_equal_to_memory(tmp_path):
+    a = _table().assign(phase="")                # unsupervised: no phase, no failure
+    a.to_csv(tmp_path / "t.csv", index=False)
+    assert LR.compare_runs(pd.read_csv(tmp_path / "t.csv"), a).problems() == []
+
+
+def test_changed_events_are_counted_and_flips_must_be_at_an_edge():
+    a, b = _table(), _table()
+    b.loc[[1, 2], "time"] += 0.01                # touchdown one sample later, twice
+    c = LR.compare_runs(a, b)
+    assert c.changed == (1, 2) and c.problems() == []
+    b.loc[5, "aborts"] = 1
+    assert any("3 runs have other events" in p for p in LR.compare_runs(a, b).problems())
+    a, b = _table(), _table()
+    a.loc[7, "offset_x"], b.loc[7, "offset_x"] = 0.149, 0.151   # at the pad's rim
+    b.loc[7, ["success", "failure"]] = [False, "missed pad"]
+    assert LR.compare_runs(a, b).off_edge == () and LR.compare_runs(a, b).problems() == []
+    b.loc[9, ["success", "failure"]] = [False, "missed pad"]    # run 9 is nowhere near it
+    c = LR.compare_runs(a, b)
+    assert c.flipped == (7, 9) and c.off_edge == (9,)
+    assert any("flip their verdict" in p for p in c.problems())
+
+
+def test_the_rate_must_stay_inside_the_files_interval():
+    a = _table(20)
+    b = a.copy()
+    b.loc[:, ["success", "failure"]] = [False, "timeout"]
+    assert any("outside the file's Wilson" in p for p in LR.compare_runs(a, b).problems())
+
+
+def test_different_runs_are_refused():
+    with pytest.raises(LC.LandingCampaignError, match="different runs"):
+        LR.compare_runs(_table(5), _table(6))

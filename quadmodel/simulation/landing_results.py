@@ -10,15 +10,19 @@ back as `landing_campaign.fly_landings` flew them.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pandas as pd
 
+from quadmodel.simulation import landing
 from quadmodel.simulation.calibrate import load_calibrated
 from quadmodel.simulation.landing_campaign import (CONTROLLERS, SPEEDS, LandingCampaignError,
                                                    LandingRuns, LandingSetup, run_landings)
 
 __all__ = ["CAMPAIGNS", "TURBULENCE_CAMPAIGNS", "campaign_tables", "write_campaigns",
-           "read_campaigns", "campaign_runs"]
+           "read_campaigns", "campaign_runs", "ROUNDING_ATOL", "MAX_CHANGED_RUNS", "EDGE",
+           "EVENTS", "MEASURES", "edge_distance", "SliceComparison", "compare_runs"]
 
 #: The campaigns notebook 16.5 shows, as `LandingSetup` fields: the ch. 16 system at every
 #: speed of `SPEEDS`, its take-off and ch. 15's descent (LQ, PID) at Test 8's 0.3 m/s.
@@ -101,3 +105,113 @@ def campaign_runs(path, setup: LandingSetup, ge_turbulence: float | None = None
     table = frame[mine].drop(columns=[k for k in (*_KEYS, "ge_turbulence") if k in frame])
     table = table.reset_index(drop=True)
     return LandingRuns(setup, int(meta["seed"]), table)
+
+
+# ---- Re-flown runs against a committed file, on any machine ------------------------------
+# A file re-flies bit for bit on the machine that wrote it (`make landing-results`), in any
+# batch split and with any number of workers. Another CPU or BLAS kernel rounds the LQ
+# design and the products of each step differently in the last bits; the closed loop
+# carries that along, and now and then it moves a discrete event (a supervisor threshold,
+# the touchdown sample) by one sample, after which the run's numbers differ for real.
+
+#: [m, m/s, rad, kg] How far a run's measured columns may differ when its events agree.
+#: Measured between OpenBLAS's Haswell, SkylakeX and Sandybridge kernels: at most 4e-11
+#: (offsets, m); 1e-8 is 250 times that and 1e-7 of the smallest criterion (0.15 m).
+ROUNDING_ATOL = 1e-8
+#: How many runs of a compared slice may have different events (another touchdown sample,
+#: phase, abort count, floor contact, failure or verdict).
+MAX_CHANGED_RUNS = 2
+#: A run whose verdict flips must sit this close to a criterion's limit (relative distance
+#: ``|value / limit - 1|``) in the file or in the re-flight: only a run at an edge may flip.
+EDGE = 0.05
+#: The columns that are events, and the columns that are measures.
+EVENTS = ("success", "failure", "time", "aborts", "floor_contact", "phase")
+MEASURES = ("mass", "offset_x", "offset_y", "v_rel_x", "v_rel_y", "v_rel_z", "roll", "pitch")
+
+
+def edge_distance(table: pd.DataFrame) -> np.ndarray:
+    """Per run of a runs table, the relative distance ``|value / limit - 1|`` of the touchdown
+    criterion nearest its limit (`landing.judge_touchdown`: pad radius, vertical and
+    horizontal speed, tilt, timeout); infinite for a run with nothing to judge (no contact)."""
+    t = table
+    values = np.column_stack([
+        np.hypot(t["offset_x"], t["offset_y"]) / landing.PAD_RADIUS,
+        np.abs(t["v_rel_z"]) / landing.MAX_VERTICAL_SPEED,
+        np.hypot(t["v_rel_x"], t["v_rel_y"]) / landing.MAX_HORIZONTAL_SPEED,
+        np.maximum(np.abs(t["roll"]), np.abs(t["pitch"])) / landing.MAX_TILT,
+        t["time"] / landing.TIMEOUT]).astype(float)
+    distance = np.abs(values - 1.0)
+    return np.where(np.isnan(distance), np.inf, distance).min(axis=1)
+
+
+@dataclass(frozen=True)
+class SliceComparison:
+    """A re-flown slice against the same runs of a committed file (`compare_runs`).
+
+    `changed`: runs whose events (`EVENTS`) differ; `flipped`: those whose verdict differs;
+    `off_edge`: flipped runs that are not within `EDGE` of a criterion's limit in either;
+    `worst`: per measure (`MEASURES`), the largest difference over the runs whose events
+    agree; `rate`: the file's success rate with its Wilson interval; `flown_rate` the
+    re-flight's."""
+
+    runs: tuple[int, ...]
+    changed: tuple[int, ...]
+    flipped: tuple[int, ...]
+    off_edge: tuple[int, ...]
+    worst: dict
+    rate: landing.SuccessRate
+    flown_rate: float
+
+    def problems(self) -> list[str]:
+        """What breaks the cross-machine guarantee (README: "Reproducibility"); empty if
+        nothing does."""
+        out = [f"{name} differs by {d:.3g} (> {ROUNDING_ATOL:g}) in a run whose events agree"
+               for name, d in self.worst.items() if not d <= ROUNDING_ATOL]
+        if len(self.changed) > MAX_CHANGED_RUNS:
+            out.append(f"{len(self.changed)} runs have other events (at most "
+                       f"{MAX_CHANGED_RUNS}): {list(self.changed)}")
+        if self.off_edge:
+            out.append(f"runs {list(self.off_edge)} flip their verdict without being within "
+                       f"{EDGE:.0%} of a criterion's limit")
+        if not self.rate.low <= self.flown_rate <= self.rate.high:
+            out.append(f"success rate {self.flown_rate:.3f} outside the file's Wilson 95 % "
+                       f"interval [{self.rate.low:.3f}, {self.rate.high:.3f}]")
+        return out
+
+
+def _event(column: pd.Series) -> pd.Series:
+    """An event column with "none" as NA: in memory it is None or "" (no failure, no phase
+    of an unsupervised run), read back from a file an empty field (NaN)."""
+    return column.astype(object).where(column.notna() & (column.astype(object) != ""), None)
+
+
+def compare_runs(committed: pd.DataFrame, flown: pd.DataFrame, T: float = 0.01
+                 ) -> SliceComparison:
+    """Compare the runs table `flown` (`fly_landings(...).table`) with the same runs of a
+    committed file (`committed`, its rows in the same order): events exactly (the touchdown
+    time to the sample, `T` [s]), measures to `ROUNDING_ATOL`. The inputs are not modified."""
+    if list(committed["run"]) != list(flown["run"]):
+        raise LandingCampaignError("the tables hold different runs: compare the same slice "
+                                   "(the file's runs in the order fly_landings flew them)")
+    a, b = committed.reset_index(drop=True), flown.reset_index(drop=True)
+    same = np.ones(len(a), dtype=bool)
+    for name in EVENTS:
+        x, y = a[name], b[name]
+        if name == "time":
+            same &= np.isclose(x, y, rtol=0.0, atol=T / 2, equal_nan=True)
+        else:
+            x, y = _event(x), _event(y)
+            same &= ((x == y) | (x.isna() & y.isna())).to_numpy()
+    flip = (a["success"] != b["success"]).to_numpy()
+    near = np.minimum(edge_distance(a), edge_distance(b)) <= EDGE
+    runs = a["run"].to_numpy()
+    worst = {}
+    for name in MEASURES:
+        d = np.abs(a[name].to_numpy(float) - b[name].to_numpy(float))[same]
+        both_nan = np.isnan(a[name].to_numpy(float)) & np.isnan(b[name].to_numpy(float))
+        worst[name] = float(np.max(np.where(both_nan[same], 0.0, d), initial=0.0))
+    successes = int(a["success"].sum())
+    return SliceComparison(tuple(map(int, runs)), tuple(map(int, runs[~same])),
+                           tuple(map(int, runs[flip])), tuple(map(int, runs[flip & ~near])),
+                           worst, landing.success_rate(successes, len(a)),
+                           float(b["success"].mean()))
