@@ -52,10 +52,13 @@ __all__ = ["ScorecardError", "UNINFORMATIVE_FRACTION", "Computed", "Row", "match
            "scorecard", "check", "summary", "headline", "to_json", "to_text", "check_text",
            "to_frame", "short_value", "short_quantity", "ABBREVIATIONS", "compact_legend",
            "to_compact_frame", "chapter_of", "by_chapter", "to_markdown",
-           "cached_scorecard", "CACHE"]
+           "computations", "cached_scorecard", "CACHE"]
 
 #: Malformed entries raise the published-table error (one class for both modules).
 ScorecardError = PublishedError
+
+#: Where `computations` keeps its results (git-ignored build output).
+CACHE = Path(__file__).resolve().parent.parent / "build" / "cache"
 
 #: An entry whose total tolerance exceeds this fraction of the printed magnitude (of any
 #: element) is ``uninformative``, not ``match``.
@@ -92,8 +95,9 @@ def _verdict(err: np.ndarray, total: np.ndarray, magnitude: np.ndarray) -> str:
     return "match"
 
 
-def evaluate(entry: dict, p: Parameters) -> Row:
-    """Compute one entry and give its verdict (see the module docstring)."""
+def evaluate(entry: dict, p: Parameters, result: Computed | None = None) -> Row:
+    """Compute one entry and give its verdict (see the module docstring); `result`: its
+    computation (``COMPUTE[id](p)``) when already known."""
     fn = COMPUTE.get(entry["id"])
     base = dict(id=entry["id"], source=entry["source"], quantity=entry["quantity"],
                 unit=entry["unit"], evidence=entry.get("evidence", ""),
@@ -104,7 +108,7 @@ def evaluate(entry: dict, p: Parameters) -> Row:
     if fn is None:
         return Row(**base, computed=None, input_tolerance=0.0, verdict="not computed",
                    max_error=None)
-    result = fn(p)
+    result = fn(p) if result is None else result
     pub = np.atleast_1d(np.asarray(entry["published"], dtype=float))
     com = np.atleast_1d(np.asarray(result.value, dtype=complex))
     extra = np.broadcast_to(np.asarray(result.input_tolerance, dtype=float), com.shape)
@@ -151,15 +155,19 @@ def flight_comparison(p: Parameters | None = None, executor=None, **campaign):
 
 
 @lru_cache(maxsize=8)
-def _cached(p: Parameters, path: Path, stamp: tuple[int, int]) -> tuple[Row, ...]:
+def _cached(p: Parameters, path: Path, stamp: tuple[int, int], cache: Path | None
+            ) -> tuple[Row, ...]:
     del stamp  # part of the key only: an edited table is read and judged again
-    return tuple(evaluate(e, p) for e in load_published(path))
+    entries = load_published(path)
+    computed = computations(p, [e["id"] for e in entries], cache)
+    return tuple(evaluate(e, p, computed.get(e["id"])) for e in entries)
 
 
-def scorecard(p: Parameters | None = None, published: Path | str | None = None
-              ) -> list[Row]:
+def scorecard(p: Parameters | None = None, published: Path | str | None = None,
+              cache: Path | str | None = CACHE) -> list[Row]:
     """All rows of the scorecard for parameters `p` (default: the documented defaults),
-    judged against the table `published` (default ``data/published.toml``)."""
+    judged against the table `published` (default ``data/published.toml``); the
+    computations are kept on disk in `cache` (`computations`; None: computed every time)."""
     published = PUBLISHED if published is None else published
     path = Path(published).resolve()
     try:
@@ -173,7 +181,8 @@ def scorecard(p: Parameters | None = None, published: Path | str | None = None
         # named (design_check.DesignError) rather than compute on an unstable loop.
         design_check.check(p)
         design_check.check_rounding_box(p)
-    return list(_cached(p, path, (stat.st_mtime_ns, stat.st_size)))
+    cache = None if cache is None else Path(cache).resolve()
+    return list(_cached(p, path, (stat.st_mtime_ns, stat.st_size), cache))
 
 
 def check(rows: list[Row]) -> list[Row]:
@@ -433,21 +442,19 @@ def to_markdown(rows: list[Row], notes: bool = True) -> str:
 
 
 # --------------------------------------------------------------------------------------------
-# A scorecard cached on disk: several notebooks show it and each runs in its own kernel
+# Computations cached on disk: several notebooks, the command line and the tests show the
+# scorecard, each in its own process, and judging a table against them takes milliseconds
 
 
-#: Where `cached_scorecard` keeps its results (git-ignored build output).
-CACHE = Path(__file__).resolve().parent.parent / "build" / "cache"
 
-
-def _fingerprint(p: Parameters, path: Path) -> str:
-    # Everything a row depends on: the package's code, its data (the calibrated plant, the
-    # flight tables), the published table, the parameters and the numerical stack.
+def _fingerprint(p: Parameters) -> str:
+    # Everything a computation depends on: the package's code, its data (the calibrated
+    # plant, the flight tables, the default published table that some claims read as
+    # inputs), the parameters and the numerical stack. Not the table being judged.
     h = hashlib.sha256(repr(p).encode())
     package = Path(__file__).resolve().parent
     data = Path(PUBLISHED).resolve().parent
-    for f in [*sorted(package.rglob("*.py")), *sorted(x for x in data.rglob("*") if x.is_file()),
-              path]:
+    for f in [*sorted(package.rglob("*.py")), *sorted(x for x in data.rglob("*") if x.is_file())]:
         h.update(str(f.name).encode())
         h.update(f.read_bytes())
     for dist in ("numpy", "scipy", "control", "pandas"):
@@ -458,29 +465,39 @@ def _fingerprint(p: Parameters, path: Path) -> str:
     return h.hexdigest()[:24]
 
 
+def computations(p: Parameters, ids, cache: Path | str | None = CACHE) -> dict[str, Computed]:
+    """``COMPUTE[i](p)`` for each of `ids` that has a computation, kept on disk in `cache`
+    under a fingerprint of the package's code, its data and `p`: the first call computes
+    (about 25 s of CPU for the whole table: the 2000 simulated landings of ch. 15 and the
+    ch. 14 campaign), later ones, in any process, read them (well under a second), whatever
+    published table they judge. Any edit to code or data changes the fingerprint; an
+    unreadable or unwritable cache is recomputed, not an error."""
+    target = None
+    if cache is not None:
+        try:
+            target = Path(cache) / f"computed-{_fingerprint(p)}.pkl"
+        except OSError:
+            target = None
+    known: dict[str, Computed] = {}
+    if target is not None:
+        try:
+            stored = pickle.loads(target.read_bytes())
+            if isinstance(stored, dict) and all(isinstance(v, Computed) for v in stored.values()):
+                known = stored
+        except (OSError, pickle.PickleError, EOFError, AttributeError, TypeError):
+            pass  # not cached yet, or written by an older Computed: computed again below
+    missing = [i for i in dict.fromkeys(ids) if i in COMPUTE and i not in known]
+    known = {**known, **{i: COMPUTE[i](p) for i in missing}}
+    if missing and target is not None:
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            files.write_bytes(target, pickle.dumps(known))
+        except (OSError, files.OutputError):
+            pass  # a read-only checkout computes every time
+    return known
+
+
 def cached_scorecard(p: Parameters | None = None, published: Path | str | None = None,
                      cache: Path | str | None = None) -> list[Row]:
-    """`scorecard`, kept on disk in `cache` (default `CACHE`) under a fingerprint of the
-    package's code, its data, `published` and `p`: a notebook that only shows the scorecard
-    reads it (well under a second) instead of computing it again (about 25 s of CPU: the
-    2000 simulated landings of ch. 15 and the ch. 14 campaign). Any edit to code or data
-    changes the fingerprint; an unreadable or unwritable cache is recomputed, not an error."""
-    path = Path(PUBLISHED if published is None else published).resolve()
-    p = p or Parameters()
-    try:
-        target = Path(CACHE if cache is None else cache) / f"scorecard-{_fingerprint(p, path)}.pkl"
-    except OSError:
-        return scorecard(p, path)  # names the unreadable table (ScorecardError)
-    try:
-        rows = pickle.loads(target.read_bytes())
-        if isinstance(rows, list) and all(isinstance(r, Row) for r in rows):
-            return rows
-    except (OSError, pickle.PickleError, EOFError, AttributeError, TypeError):
-        pass  # not cached yet, or written by an older Row: computed again below
-    rows = scorecard(p, path)
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        files.write_bytes(target, pickle.dumps(rows))
-    except (OSError, files.OutputError):
-        pass  # a read-only checkout computes every time
-    return rows
+    """`scorecard` with its computations kept in `cache` (default `CACHE`)."""
+    return scorecard(p, published, CACHE if cache is None else cache)

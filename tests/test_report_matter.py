@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from quadmodel import conclusions, report_matter, scorecard
+from quadmodel.model.parameters import Parameters
 from quadmodel.scorecard import Row
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
@@ -125,12 +126,25 @@ def test_chapters_in_report_order():
 
 
 def test_disk_cache_round_trip(tmp_path, monkeypatch):
+    """Computed once per code, data and parameters, read back for any table of the ids."""
     calls = []
-    monkeypatch.setattr(scorecard, "scorecard", lambda p, path: calls.append(1) or [_row(0)])
-    first = scorecard.cached_scorecard(cache=tmp_path)
-    second = scorecard.cached_scorecard(cache=tmp_path)
-    assert first == second == [_row(0)] and len(calls) == 1
-    assert len(list(tmp_path.glob("scorecard-*.pkl"))) == 1
+
+    def compute(p):
+        calls.append(p.m)
+        return scorecard.Computed(2.0 * p.m)
+
+    monkeypatch.setattr(scorecard, "COMPUTE", {"a": compute, "b": compute})
+    first = scorecard.computations(Parameters(), ["a", "b", "no computation"], tmp_path)
+    second = scorecard.computations(Parameters(), ["b", "a"], tmp_path)
+    assert first == second == {"a": scorecard.Computed(2 * Parameters().m),
+                               "b": scorecard.Computed(2 * Parameters().m)}
+    assert len(calls) == 2 and len(list(tmp_path.glob("computed-*.pkl"))) == 1
+    other = scorecard.computations(Parameters().replace(m=0.45), ["a"], tmp_path)
+    assert other == {"a": scorecard.Computed(0.9)} and calls[-1] == 0.45
+    assert len(list(tmp_path.glob("computed-*.pkl"))) == 2
+    (tmp_path / "not a folder").write_text("")
+    assert scorecard.computations(Parameters(), ["a"], tmp_path / "not a folder") == {
+        "a": scorecard.Computed(2 * Parameters().m)}        # unwritable: computed, no error
 
 
 def test_conclusions_count_the_rows():
