@@ -32,13 +32,23 @@ def test_every_computed_entry_has_a_function_and_every_function_an_entry(rows):
     assert {r.id for r in rows if r.verdict != "not computed"} == set(scorecard.COMPUTE)
 
 
+def _rows(p, ids):
+    """The rows `ids` of the scorecard of `p`, evaluated alone (the whole card is ~25 s)."""
+    entries = {e["id"]: e for e in scorecard.load_published(published.PUBLISHED)}
+    return {i: scorecard.evaluate(entries[i], p) for i in ids}
+
+
 def test_a_wrong_model_turns_matches_into_deviations():
-    heavy = {r.id: r.verdict for r in scorecard.scorecard(Parameters().replace(m=1.0))}
+    heavy = {i: r.verdict for i, r in _rows(Parameters().replace(m=1.0),
+                                             ["fig-8.8-phase-margin", "eq-11.30-poles"]).items()}
+    assert scorecard.cached_scorecard() and all(  # the same entries match at the defaults
+        r.verdict == "match" for r in scorecard.cached_scorecard() if r.id in heavy)
     assert heavy["fig-8.8-phase-margin"] == "deviates"
     assert heavy["eq-11.30-poles"] == "deviates"
     # 50 Hz: the PID's filter cut-off comes down with T (25 Hz is the Nyquist frequency).
-    slow = {r.id: r for r in scorecard.scorecard(Parameters().replace(
-        T=0.02, pid_cutoff_hz=12.5))}
+    slow = _rows(Parameters().replace(T=0.02, pid_cutoff_hz=12.5),
+                 ["eq-11.30-poles", "table-11.1-rise", "table-11.1-settling",
+                  "ch-11.7-yaw-step", "table-11.1-settling-printed-integrator"])
     assert slow["eq-11.30-poles"].verdict == "deviates"
     # A simulated time is known to one sample time of the loop that flew it.
     for entry_id in ("table-11.1-rise", "table-11.1-settling", "ch-11.7-yaw-step",
@@ -64,6 +74,7 @@ def run_cli(*args):
                           text=True, timeout=300)
 
 
+@pytest.mark.slow
 def test_cli_scorecard_json_has_the_required_fields():
     out = run_cli("scorecard", "--json")
     assert out.returncode == 0, out.stderr
@@ -75,6 +86,7 @@ def test_cli_scorecard_json_has_the_required_fields():
     assert {d["evidence"] for d in data} == set(published.EVIDENCE)
 
 
+@pytest.mark.slow
 def test_cli_export_writes_the_model_and_overrides_flow_downstream(tmp_path):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     assert run_cli("export", str(a)).returncode == 0
@@ -102,6 +114,7 @@ def test_cli_export_writes_the_model_and_overrides_flow_downstream(tmp_path):
     assert dc and dc["Q2"][2][2] == 0.2 and dc["Ks"][2][2] < da["Ks"][2][2]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arg, message", [("mass=1", "unknown parameter"),
                                           ("m=abc", "not a number"), ("m", "NAME=VALUE")])
 def test_cli_rejects_bad_overrides(tmp_path, arg, message):
@@ -180,6 +193,7 @@ def test_check_exits_0_with_one_summary_line(capsys, rows):
                    f"{scorecard.headline(rows)}"]
 
 
+@pytest.mark.slow
 def test_check_exits_1_and_prints_only_the_differing_entries(tmp_path, capsys, rows):
     path = table_with(tmp_path, "eq-11.24-rank", "expected", '"deviates"')
     assert main(["scorecard", "--check", "--published", str(path)]) == 1
@@ -193,6 +207,7 @@ def test_check_exits_1_and_prints_only_the_differing_entries(tmp_path, capsys, r
     assert [d["id"] for d in json.loads(capsys.readouterr().out)] == ["eq-11.24-rank"]
 
 
+@pytest.mark.slow
 def test_check_exit_code_of_the_real_command(tmp_path):
     path = table_with(tmp_path, "fig-8.8-phase-margin", "expected", '"deviates"')
     out = run_cli("scorecard", "--check", "--published", str(path))
