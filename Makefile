@@ -3,7 +3,8 @@
 #   make venv      .venv with the project installed editable (+ notebooks, dev extras)
 #   make sysdeps   Debian packages the report needs (TeX, pandoc, fonts, MathJax)
 #   make report    execute every notebook, build/html/ + build/quadmodel-report.pdf
-#   make test      the test suite (needs no TeX)
+#   make test      the whole test suite, on every core (installs what make report does)
+#   make test-fast the tests not marked slow: a developer's loop, under 90 s
 #   make data      regenerate the synthetic flight logs in data/synthetic/ (seeded)
 #   make bench     run benchmarks/bench_*.py, one summary line each (logs in build/bench/)
 #   make calibrate refit the plant additions on Table 14.1 -> data/calibrated/ (seeded)
@@ -46,12 +47,13 @@ export OMP_NUM_THREADS ?= 1
 # Debian packages of the report (LaTeX route; see quadmodel/report_pdf.py):
 #   xelatex + fonts, pandoc (markdown -> LaTeX), DejaVu (Greek, italics, DejaVu Math),
 #   MathJax 2 for the offline HTML pages.
+#   poppler-utils (pdftotext, pdfinfo, pdftoppm): the PDF tests read the built PDF.
 APT_PACKAGES := texlive-xetex texlive-fonts-recommended texlive-plain-generic pandoc \
-                fonts-dejavu-core fonts-dejavu-extra libjs-mathjax
+                fonts-dejavu-core fonts-dejavu-extra libjs-mathjax poppler-utils
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .DEFAULT_GOAL := help
-.PHONY: help venv sysdeps report test lab kernel nbstripout clean data landing-results
+.PHONY: help venv sysdeps report test test-fast lab kernel nbstripout clean data landing-results
 
 help:
 	@echo "quadmodel make targets:"
@@ -61,7 +63,9 @@ help:
 	@echo "  make report    venv + sysdeps, then execute all notebooks and write build/html/index.html"
 	@echo "                 and build/quadmodel-report.pdf   (REPORT_ARGS=--no-pdf for HTML only;"
 	@echo "                 REPORT_ARGS=--with-code prints the code cells in the PDF, left out by default)"
-	@echo "  make test      venv, then run the tests with pytest (no TeX needed; PYTEST_ARGS=...)"
+	@echo "  make test      venv + sysdeps, then the whole test suite on every core (PYTEST_ARGS=...,"
+	@echo "                 TEST_WORKERS=1 for one process)"
+	@echo "  make test-fast venv, then the tests not marked slow (under 90 s; no notebooks, no TeX)"
 	@echo "  make bench     venv, then run benchmarks/bench_*.py: one summary line each (logs in build/bench/)"
 	@echo "  make lab       venv + kernel + nbstripout, then start JupyterLab on notebooks/"
 	@echo "                 (LAB_ARGS='--no-browser --port 8889' ...; --allow-root is added when root)"
@@ -131,8 +135,17 @@ landing-results: venv
 	LR.write_campaigns("data/landing/turbulence.csv", 300, 0, version=version, executor=pool, \
 	                   campaigns=LR.TURBULENCE_CAMPAIGNS, name="TURBULENCE_CAMPAIGNS")'
 
-test: venv
-	$(PY) -m pytest $(PYTEST_ARGS)
+# pytest-xdist: one worker per core; TEST_WORKERS=1 runs in one process (-n 0).
+TEST_WORKERS ?= auto
+XDIST = -n $(if $(filter 1,$(TEST_WORKERS)),0,$(TEST_WORKERS))
+
+# The PDF and HTML tests need the report's Debian packages: `make test` installs them as
+# `make report` does, so it passes alone on a fresh machine, before or after `make report`.
+test: venv sysdeps
+	$(PY) -m pytest $(XDIST) $(PYTEST_ARGS)
+
+test-fast: venv
+	$(PY) -m pytest -m "not slow" $(XDIST) $(PYTEST_ARGS)
 
 # Each benchmarks/bench_*.py prints its summary line last; that line is shown, the rest of
 # its output (stdout, stderr) stays in build/bench/. Timings are printed, never asserted.

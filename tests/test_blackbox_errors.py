@@ -129,6 +129,7 @@ def test_the_real_log_loses_nothing(full):
                for m in "IP")
 
 
+@pytest.mark.slow
 def test_a_missing_400_kb_chunk_is_refused(raw, tmp_path):
     """The issue's case: without the check, 29,031 frames (14.7 s) of the 31 s that remain
     were fitted without a word; the decoder rejects every frame after the cut (the loop
@@ -180,6 +181,7 @@ def test_overwritten_bytes_are_counted_as_corrupt(raw, tmp_path):
 
 # --- 3. sessions ------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_several_sessions_are_listed_and_refused(short, raw, tmp_path):
     path = write(tmp_path, "two.BBL", short + raw[:100_000])
     with pytest.raises(LogError) as info:

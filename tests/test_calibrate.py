@@ -51,6 +51,7 @@ def _truth_values():
             "delay_samples": TRUTH["delay"]}
 
 
+@pytest.mark.slow
 def test_with_common_random_numbers_the_estimator_recovers_the_truth(crn_fit):
     """With CRN the residuals are exactly zero at the truth, so the truth is a fixed point of
     the refinement whatever its Jacobian's error; the refinement stops once its largest step
@@ -64,6 +65,7 @@ def test_with_common_random_numbers_the_estimator_recovers_the_truth(crn_fit):
     assert result.params.dist_sigma_x == result.estimates["dist_sigma_x"]
 
 
+@pytest.mark.slow
 def test_the_synthetic_cells_are_met_within_the_seed_spread(independent_fit):
     """Each cell within 3 standard deviations of the difference of two 2-seed means (fit and
     target), the single-flight spread pooled per metric over the 12 cells of both."""
@@ -77,6 +79,7 @@ def test_the_synthetic_cells_are_met_within_the_seed_spread(independent_fit):
         assert np.all(np.abs(np.log(c["ratio"])) < 3 * sd_diff), metric
 
 
+@pytest.mark.slow
 def test_the_intervals_contain_the_truth(independent_fit):
     result, _ = independent_fit
     for name, value in _truth_values().items():
@@ -85,6 +88,7 @@ def test_the_intervals_contain_the_truth(independent_fit):
         assert lo <= value <= hi, name
 
 
+@pytest.mark.slow
 def test_the_delay_is_not_identified(independent_fit):
     """From one flight's spread, Table 14.1's 12 cells do not tell a 60-ms delay from none:
     the profile keeps both delays of the grid."""
@@ -93,6 +97,7 @@ def test_the_delay_is_not_identified(independent_fit):
     assert result.profile.groupby("delay")["dchi2"].min().max() <= calibrate.CHI2_95
 
 
+@pytest.mark.slow
 def test_the_written_file_reads_back_as_parameters(crn_fit, tmp_path):
     result, _ = crn_fit
     path = calibrate.write(result, tmp_path / "fit.toml")
@@ -104,6 +109,7 @@ def test_the_written_file_reads_back_as_parameters(crn_fit, tmp_path):
     assert len(calibrate.load_fit(path)["cell"]) == 12
 
 
+@pytest.mark.slow
 def test_the_committed_calibration_is_what_the_code_flies():
     """The committed file's 'simulated' cells are the calibrated plant's Test 1 statistics on
     the fit's verification runs (to the file's 6 digits and the parameters' rounding)."""

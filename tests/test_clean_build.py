@@ -225,6 +225,7 @@ def test_execute_notebooks_keeps_order_starts_longest_first(monkeypatch, tmp_pat
     assert started == ["16-c.ipynb", "A-d.ipynb", "03-a.ipynb", "10-b.ipynb"]
 
 
+@pytest.mark.slow
 def test_execute_notebooks_raises_first_failure_in_order(tmp_path):
     # real kernels in the worker processes of a parallel build (a monkeypatched
     # execute_notebook would not reach them); the errors come back pickled
@@ -236,6 +237,7 @@ def test_execute_notebooks_raises_first_failure_in_order(tmp_path):
         report_execution.execute_notebooks(paths, jobs=2)
 
 
+@pytest.mark.slow
 def test_execute_notebooks_runs_kernels_side_by_side_and_refuses_leftovers(tmp_path):
     """Two real kernels at once: outputs come back in the given order, and a notebook that
     prints its folder is refused by name, also when another notebook is clean."""
@@ -250,6 +252,7 @@ def test_execute_notebooks_runs_kernels_side_by_side_and_refuses_leftovers(tmp_p
     assert kept[0][0].cells[0].outputs[0].text.strip() == str(tmp_path)
 
 
+@pytest.mark.slow
 def test_execute_notebook_gives_one_stream_per_cell_whatever_the_load(tmp_path):
     """A flush between prints splits stdout in two outputs; the build merges them, so the
     executed notebook does not depend on when the kernel flushed."""

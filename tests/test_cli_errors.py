@@ -142,6 +142,7 @@ def test_report_refuses_any_folder_it_did_not_write(tmp_path, capsys, fake_mathj
     assert not (out / "executed" / "03-x.ipynb").exists()
 
 
+@pytest.mark.slow
 def test_rebuild_deletes_only_what_the_build_wrote_and_inputs_stay(tmp_path, capsys,
                                                                    fake_mathjax):
     nbs = tmp_path / "nbs"
@@ -225,6 +226,7 @@ def test_atomic_write_keeps_permissions_and_follows_symlinks(tmp_path):
     assert (real.stat().st_mode & 0o777) == 0o640
 
 
+@pytest.mark.slow
 def test_export_past_a_file_size_limit_keeps_the_previous_file(tmp_path):
     target = tmp_path / "model.json"
     target.write_text("previous export\n")
@@ -240,6 +242,7 @@ def test_export_past_a_file_size_limit_keeps_the_previous_file(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.json"]
 
 
+@pytest.mark.slow
 def test_no_command_changes_its_inputs(tmp_path, capsys, logs, monkeypatch):
     published = tmp_path / "published.toml"
     shutil.copyfile(PUBLISHED, published)
@@ -276,6 +279,7 @@ def test_export_to_a_full_disk(capsys):
     assert Path("/dev/full").is_char_device()  # written directly, never replaced
 
 
+@pytest.mark.slow
 def test_stdout_on_a_full_disk_is_one_line():
     with open("/dev/full", "w") as full:
         proc = subprocess.run([sys.executable, "-m", "quadmodel", "export", "--set", "m=0.62",
@@ -284,6 +288,7 @@ def test_stdout_on_a_full_disk_is_one_line():
     assert_refusal(proc.returncode, proc.stderr, "no space left")
 
 
+@pytest.mark.slow
 def test_stdout_closed_after_one_line_ends_quietly():
     proc = subprocess.run(["bash", "-c", f"set -o pipefail; {sys.executable} -m quadmodel "
                            "scorecard | head -1"], capture_output=True, text=True, env=ENV,
@@ -293,6 +298,7 @@ def test_stdout_closed_after_one_line_ends_quietly():
     assert proc.returncode in (0, 141)  # 0 when the output fitted the pipe before head left
 
 
+@pytest.mark.slow
 def test_stdout_closed_before_the_first_write_ends_quietly():
     """``| true``, made deterministic: the reading end is closed before the command starts."""
     read, write = os.pipe()
@@ -509,6 +515,7 @@ def test_build_report_rejects_a_non_positive_timeout(tmp_path):
         report.build_report(tmp_path, tmp_path / "out", pdf=False, timeout=-5)
 
 
+@pytest.mark.slow
 def test_broken_notebook_names_its_file_and_cell(tmp_path, capsys, fake_mathjax):
     nbs = tmp_path / "nbs"
     nbs.mkdir()

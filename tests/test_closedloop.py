@@ -150,6 +150,7 @@ def test_separation_structure(p, design):
 
 # --- margins ------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_margins_agree_with_an_independent_dense_scan(p, design):
     loop = cl.Loop(p, design, "printed")
     T = loop.tracking("x")                                # the loop eq. 13.13/13.16 is
@@ -159,6 +160,7 @@ def test_margins_agree_with_an_independent_dense_scan(p, design):
     assert min(abs(lm.db(m.gain_margin) - g) for g in gms) < 1e-3
 
 
+@pytest.mark.slow
 def test_loop_at_input_margins_agree_with_a_dense_scan(p, design):
     L = cl.Loop(p, design, "intended").loop_at_input("S_theta")
     m = linear.margins(L, points=cl.LOOP_POINTS)

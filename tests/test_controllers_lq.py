@@ -112,6 +112,7 @@ def test_each_vehicle_is_the_same_bits_whatever_its_batch(path, flight_signals):
         assert np.array_equal(c.integrators, ctrls[0].integrators[g])
 
 
+@pytest.mark.slow
 def test_shapes_broadcast_reference_and_no_mutation(path, flight_signals):
     y, r = flight_signals(K=5, B=2)
     ctrl = lqc.LQController(P, DESIGN)

@@ -198,6 +198,7 @@ def test_position_error_is_rotated_by_the_yaw():
     assert abs(u[0]) < 1e-12
 
 
+@pytest.mark.slow
 def test_every_loop_reduces_its_error_on_the_nonlinear_plant():
     x = np.zeros(15)
     x[:6] = [0.3, -0.3, -0.8, 0, 0, 0.3]

@@ -97,6 +97,7 @@ def test_axes_stay_where_the_reference_puts_them(report):
     assert limits[0] == limits[1]
 
 
+@pytest.mark.slow
 def test_panel_resets_to_the_report_and_exports(capsys):
     pytest.importorskip("ipywidgets")
     box = dp.panel()

@@ -145,6 +145,7 @@ def test_no_text_overlaps_text_or_runs_past_a_box(number):
             f"Fig. {number}: {s!r} is cut off at the figure's edge"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("number", sorted(REQUIRED))
 def test_printed_at_least_8pt_on_the_a4_text_width(number):
     """The PDF scales a figure down to the text width (6.5 in): 9 pt text stays >= 8 pt."""
@@ -154,6 +155,7 @@ def test_printed_at_least_8pt_on_the_a4_text_width(number):
     assert diagrams.FONTSIZE * min(1.0, 6.5 / w) >= 8.0, f"Fig. {number}: {w:.2f} in wide"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("number", ["11.5", "11.6", "11.7", "13.1"])
 def test_step_model_feeds_the_identity_back_over_its_delay(number):
     """x_r(k+1) = I x_r(k) (eq. 11.48): the I is a box of its own, drawn inside the step

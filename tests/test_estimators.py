@@ -34,6 +34,7 @@ def test_constant_velocity_discretisation_is_the_textbook_one():
                                rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_error_variance_matches_the_predicted_covariance():
     # A path drawn from the constant-velocity model itself: white acceleration, Vicon noise.
     K, runs = 4000, 20

@@ -548,6 +548,7 @@ def flights(seed, B=24, n=2000):
     return L.start_batch(B, 0.0), n, observe
 
 
+@pytest.mark.slow
 def test_step_batch_is_step_run_by_run():
     seen = both(*scripted())
     missing = (EDGES | EVENTS) - seen

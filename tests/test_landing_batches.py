@@ -33,6 +33,7 @@ def batch():
     return lc.fly_landings(SETUP, lc.CHUNK, 0, record=RUNS)
 
 
+@pytest.mark.slow
 def test_every_column_is_the_same_alone_and_inside_a_full_chunk(alone, batch):
     pd.testing.assert_frame_equal(labels(alone.table), labels(batch.table.head(len(RUNS))),
                                   check_exact=True)
@@ -41,17 +42,20 @@ def test_every_column_is_the_same_alone_and_inside_a_full_chunk(alone, batch):
     assert ended.min() + 1.0 < batch.table["time"].max()
 
 
+@pytest.mark.slow
 def test_every_trace_is_the_same_alone_and_inside_a_full_chunk(alone, batch):
     for r in RUNS:
         pd.testing.assert_frame_equal(alone.traces[r], batch.traces[r], check_exact=True)
 
 
+@pytest.mark.slow
 def test_chunks_of_seven_give_the_same_rows(alone):
     chunked = lc.run_landings(SETUP, range(14), 0, chunk=7).table
     pd.testing.assert_frame_equal(labels(chunked), labels(alone.table.head(14)),
                                   check_exact=True)
 
 
+@pytest.mark.slow
 def test_a_touchdown_ends_after_its_own_settle_time(alone):
     """A run that touched down in final descent reads "motors off": its supervisor is
     stepped `TOUCHDOWN_SETTLE` past its touchdown and frozen there, its trace ends there."""

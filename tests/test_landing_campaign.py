@@ -65,6 +65,7 @@ def test_contact_is_the_skids_on_the_pad_or_a_crash_beside_it():
     assert crash.tolist() == [False, False, True]
 
 
+@pytest.mark.slow
 def test_a_run_depends_on_seed_and_index_only(six):
     split = pd.concat([lc.fly_landings(SHORT, runs=[0, 1, 2], seed=3).table,
                        lc.fly_landings(SHORT, runs=[3, 4, 5], seed=3).table],

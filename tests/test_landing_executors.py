@@ -19,6 +19,7 @@ SHORT = lc.LandingSetup(duration=4.0)
 UNREACHABLE = "tcp://127.0.0.1:1"
 
 
+@pytest.mark.slow
 def test_sweep_on_a_dask_local_cluster_equals_the_local_sweep():
     """Two speeds, 6 runs in chunks of 4 (four tasks for two workers): the summary rows
     equal the local path's exactly, since every run is seeded by (seed, run)."""
@@ -36,6 +37,7 @@ def test_sweep_on_a_dask_local_cluster_equals_the_local_sweep():
     assert (local[failures].sum(axis=1) == local["runs"] - local["successes"]).all()
 
 
+@pytest.mark.slow
 def test_land_json_with_workers_equals_the_local_json(capsys):
     assert main(["land", "--runs", "4", "--seed", "1", "--json"]) == 0
     here = capsys.readouterr()
@@ -58,6 +60,7 @@ def unreachable():
     return code, err.getvalue().strip().splitlines()
 
 
+@pytest.mark.slow
 def test_an_unreachable_scheduler_exits_2_with_one_line_naming_it(unreachable):
     code, err = unreachable
     assert code == 2
@@ -65,5 +68,6 @@ def test_an_unreachable_scheduler_exits_2_with_one_line_naming_it(unreachable):
     assert err[0].startswith("error: ") and UNREACHABLE in err[0] and "--scheduler" in err[0]
 
 
+@pytest.mark.slow
 def test_an_unreachable_scheduler_is_not_given_file_advice(unreachable):
     assert "path" not in unreachable[1][0]

@@ -312,6 +312,7 @@ def test_fits_that_cannot_be_computed_say_so(scale_u, scale_y, says):
         sysid.fit_oe(scale_u * rng.normal(size=3000), scale_y * rng.normal(size=3000), 0.01)
 
 
+@pytest.mark.slow
 def test_delay_auto_with_max_delay_40_on_the_synthetic_log(capsys):
     """It stopped with "cannot convert float NaN to integer": a candidate of the noisy
     roll fit drove a1 to 4e-9, whose score column is then constant (0/0 in bartlett_lag)."""

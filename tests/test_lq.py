@@ -86,6 +86,7 @@ def fit():
     return lq.fit_input_weights(Parameters())
 
 
+@pytest.mark.slow
 def test_the_fit_reproduces_every_printed_gain_within_its_tolerance(fit):
     assert fit.converged and len(fit.gains) == 19      # 15 of eq. 11.56, 4 of eq. 11.55
     assert np.all(np.abs(fit.residual) <= 1)           # half-unit + eq. 4.4-4.6 rounding
@@ -99,6 +100,7 @@ def test_the_fit_reproduces_every_printed_gain_within_its_tolerance(fit):
     assert np.max(np.abs(fit.relative_error)) < 0.0125   # the 0.30 entry, rounding 1.7 %
 
 
+@pytest.mark.slow
 def test_the_fit_minimises_the_objective(fit):
     p = Parameters()
     for start in (ROUND_Q2, PREVIOUS_Q2):
@@ -115,6 +117,7 @@ def test_the_fit_minimises_the_objective(fit):
             assert lq.inverse_lq(p, q).objective > fit.objective
 
 
+@pytest.mark.slow
 def test_the_defaults_are_the_fit_to_the_stored_five_digits(fit):
     p = Parameters()
     stored = (p.q2_phi, p.q2_theta, p.q2_z, p.q2_psi)

@@ -101,6 +101,7 @@ def notebook_with_outputs() -> nbformat.NotebookNode:
     return nb
 
 
+@pytest.mark.slow
 def test_a_notebook_saved_with_outputs_is_staged_without_them(clone_with_filter):
     repo = clone_with_filter
     (repo / "notebooks").mkdir()
@@ -125,6 +126,7 @@ def test_a_notebook_saved_with_outputs_is_staged_without_them(clone_with_filter)
     assert git("status", "--porcelain", "--", "notebooks", cwd=repo) == ""
 
 
+@pytest.mark.slow
 def test_the_filter_leaves_the_committed_notebooks_as_they_are(clone_with_filter, tmp_path):
     """Staging an unchanged notebook changes nothing (cell ids and formatting are kept)."""
     clean = git("config", "--get", "filter.nbstripout.clean", cwd=clone_with_filter).strip()

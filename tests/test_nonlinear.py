@@ -113,6 +113,7 @@ def test_vicon_noise_has_the_variance_of_ch_5_2_and_is_seeded():
     assert np.all(x == 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("collective, battery", [("F_z", False), ("S_col", False),
                                                  ("S_col", True)])
 def test_compiled_integrator_equals_rk4_of_rhs(collective, battery):

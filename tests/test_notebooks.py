@@ -52,6 +52,7 @@ def test_notebook_is_committed_without_outputs(path):
         "`make nbstripout` once (`make lab` does) so that git strips them when staging")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
 def test_notebook_executes(path):
     executed = report_execution.execute_notebook(path, timeout=300)

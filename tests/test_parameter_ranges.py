@@ -218,6 +218,7 @@ def test_a_non_finite_computed_value_deviates():
         scorecard.COMPUTE["eq-11.30-poles"] = fn
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, message", [
     (("scorecard", "--set", "q1e_x=0"), "'q1e_x' must be > 0"),
     (("scorecard", "--set", "ki_z=1e12"), "has a pole at |z| = 1108"),
@@ -229,6 +230,7 @@ def test_cli_refuses_with_one_line_and_exit_2(args, message):
     assert "Traceback" not in out.stderr
 
 
+@pytest.mark.slow
 def test_cli_export_writes_nothing_for_an_unstable_design(tmp_path):
     target = tmp_path / "m.json"
     out = run_cli("export", str(target), "--set", "ki_z=1e4")

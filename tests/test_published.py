@@ -267,6 +267,7 @@ TESTS = sorted((ROOT / "tests").glob("*.py"))
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("paths, allowed", [(PACKAGE, ALLOWED_PACKAGE),
                                             (TESTS, ALLOWED_TESTS),
                                             (NOTEBOOKS, ALLOWED_NOTEBOOKS)],

@@ -137,6 +137,7 @@ def test_chapter_order_numeric_then_appendices():
                        "B-data.ipynb", "notes.ipynb"]
 
 
+@pytest.mark.slow
 def test_find_notebooks_skips_drafts_and_orders(project):
     found = [p.name for p in report_chapters.find_notebooks(project["notebooks"])]
     assert found == ["03-three.ipynb", "10-ten.ipynb", "A-appendix.ipynb"]
@@ -197,18 +198,21 @@ def test_headings_printed_by_code_are_numbered_like_markdown_cells():
 # ------------------------------------------------------------------------------ execution
 
 
+@pytest.mark.slow
 def test_sources_unchanged_and_drafts_not_run(project):
     after = {p.name: digest(p) for p in project["notebooks"].glob("*.ipynb")}
     assert after == project["before"]
     assert not (project["root"] / "build" / "executed" / "_draft.ipynb").exists()
 
 
+@pytest.mark.slow
 def test_times_printed_per_notebook(project):
     log = "\n".join(project["log"])
     for name in ("03-three.ipynb", "10-ten.ipynb", "A-appendix.ipynb", "notebooks", "total"):
         assert re.search(rf"^  {re.escape(name)}\s+\d+\.\d s", log, re.M), log
 
 
+@pytest.mark.slow
 def test_kernel_environment(project):
     nb = executed(project, "10-ten.ipynb")
     # the venv's interpreter (not another python), started in the notebook's folder
@@ -216,6 +220,7 @@ def test_kernel_environment(project):
     assert (project["root"] / "figures" / "t03-roll.png").is_file()
 
 
+@pytest.mark.slow
 def test_outputs_have_figures_tables_and_no_timing(project):
     nb = executed(project, "03-three.ipynb")
     for cell in nb.cells:
@@ -228,6 +233,7 @@ def test_outputs_have_figures_tables_and_no_timing(project):
     assert "\\begin{longtable}{lrr}" in data["text/latex"]  # fits: one table
 
 
+@pytest.mark.slow
 def test_execution_is_deterministic(project):
     path = project["notebooks"] / "03-three.ipynb"
     again = report_execution.execute_notebook(path, timeout=120)
@@ -241,6 +247,7 @@ def _figure_outputs(nb):
             if o.get("metadata", {}).get("quadmodel", {}).get("figure")]
 
 
+@pytest.mark.slow
 def test_figures_carry_the_originals_numbers_and_new_ones_follow(project):
     # chapter 3 of the original has Figures 3.1-3.3 (data/original_figures.toml)
     nb = executed(project, "03-three.ipynb")
@@ -262,6 +269,7 @@ def test_figures_carry_the_originals_numbers_and_new_ones_follow(project):
     assert not any(c.get("outputs") for c in src.cells)
 
 
+@pytest.mark.slow
 def test_failing_cell_names_notebook_and_cell(tmp_path):
     path = write_nb(tmp_path / "07-broken.ipynb", [
         new_code_cell("x = 1"),
@@ -278,6 +286,7 @@ def test_failing_cell_names_notebook_and_cell(tmp_path):
     assert digest(path) == before
 
 
+@pytest.mark.slow
 def test_parallel_build_gives_the_notebooks_of_a_sequential_one(project, fake_mathjax,
                                                                tmp_path):
     # The shared build ran two notebooks at a time (the default); one after another must
@@ -298,6 +307,7 @@ def test_build_refuses_bad_jobs(tmp_path, jobs):
         report.build_report(tmp_path, tmp_path / "build", pdf=False, jobs=jobs)
 
 
+@pytest.mark.slow
 def test_failing_notebook_of_a_parallel_build_named_with_its_cell(tmp_path, fake_mathjax):
     nbs = tmp_path / "notebooks"
     nbs.mkdir()
@@ -340,6 +350,7 @@ def test_main_without_xelatex_fails_fast(tmp_path, monkeypatch, capsys):
 # ------------------------------------------------------------------------------ HTML
 
 
+@pytest.mark.slow
 def test_index_lists_sections_with_the_originals_numbers(project):
     text = (project["result"].html_dir / "index.html").read_text(encoding="utf-8")
     secs = re.findall(r'<span class="number">([^<]*)</span> <a href="([^"]+)">([^<]+)</a>', text)
@@ -351,6 +362,7 @@ def test_index_lists_sections_with_the_originals_numbers(project):
     assert 'id="3.4-Observer"' in page  # the link's target
 
 
+@pytest.mark.slow
 def test_index_lists_chapters_in_order_with_headings(project):
     index = project["result"].index
     text = index.read_text(encoding="utf-8")
@@ -363,6 +375,7 @@ def test_index_lists_chapters_in_order_with_headings(project):
     assert report.PDF_NAME not in text  # pdf=False: no link to a PDF that does not exist
 
 
+@pytest.mark.slow
 def test_html_uses_local_mathjax_only(project):
     html_dir = project["result"].html_dir
     for page in [project["result"].index, *project["result"].pages]:
@@ -381,6 +394,7 @@ def test_html_uses_local_mathjax_only(project):
     assert not (html_dir / "mathjax" / "unpacked").exists()  # only the subset is copied
 
 
+@pytest.mark.slow
 def test_html_page_has_math_code_and_embedded_images(project):
     page = project["result"].html_dir / "03-three.html"
     text = page.read_text(encoding="utf-8")
@@ -421,6 +435,7 @@ def test_index_links_the_pdf_when_built(tmp_path):
     assert '<div class="front">' in text and "&lt;div" not in text and "09gr830" in text
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAVE_XELATEX, reason="xelatex/pandoc not installed (make sysdeps)")
 def test_pdf_has_toc_chapters_and_typeset_math(project, tmp_path):
     # the PDF step of build_report, on the notebooks the shared build executed
@@ -561,6 +576,7 @@ def wide_table_latex(tmp_path_factory):
     return nb, nb.cells[0].outputs[0]["data"]["text/latex"]
 
 
+@pytest.mark.slow
 def test_wide_long_table_is_longtable_never_below_footnotesize(wide_table_latex):
     _, tex = wide_table_latex
     assert "adjustbox" not in tex and "resizebox" not in tex and "scalebox" not in tex
@@ -579,6 +595,7 @@ def test_wide_long_table_is_longtable_never_below_footnotesize(wide_table_latex)
     assert "columns 1--" in tex and "of 31" in tex
 
 
+@pytest.mark.slow
 def test_table_that_fits_the_line_is_not_split(wide_table_latex):
     nb, _ = wide_table_latex
     tex = _cell_latex(nb, COMPACT_TABLE)
@@ -587,6 +604,7 @@ def test_table_that_fits_the_line_is_not_split(wide_table_latex):
     assert "-123.456" in tex and "dev. [\\%]" in tex and "pitch θ" in tex
 
 
+@pytest.mark.slow
 def test_long_text_column_wraps_narrower_instead_of_splitting(wide_table_latex):
     nb, _ = wide_table_latex
     tex = _cell_latex(nb, SCORECARD_ROWS)
@@ -596,6 +614,7 @@ def test_long_text_column_wraps_narrower_instead_of_splitting(wide_table_latex):
     assert "ch. 8.1.2 (Fig. 8.3)" in tex and "reproduces" in tex
 
 
+@pytest.mark.slow
 def test_table_wider_than_the_line_is_split_into_column_groups(wide_table_latex):
     nb, _ = wide_table_latex
     tex = _cell_latex(nb, FORTY_COLUMNS)
@@ -607,12 +626,14 @@ def test_table_wider_than_the_line_is_split_into_column_groups(wide_table_latex)
     assert "columns 1--" in tex and tex.count("of 40") == len(tables)
 
 
+@pytest.mark.slow
 def test_long_vectors_are_printed_whole(wide_table_latex):
     nb, _ = wide_table_latex
     text = nb.cells[1].outputs[0]["data"]["text/plain"]
     assert "..." not in text and ", 1234," in text and "1499])" in text
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (HAVE_XELATEX and shutil.which("pdftotext")),
                     reason="xelatex/pandoc/pdftotext not installed (make sysdeps)")
 def test_wide_table_typesets_at_8pt_or_more_inside_the_margins(wide_table_latex, tmp_path):

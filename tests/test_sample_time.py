@@ -179,6 +179,7 @@ def test_set_pid_gain_reaches_the_controller_and_the_analysis():
     assert np.count_nonzero(dD) == 2
 
 
+@pytest.mark.slow
 def test_cli_export_set_pid_gain(tmp_path):
     out = tmp_path / "model.json"
     done = subprocess.run([sys.executable, "-m", "quadmodel", "export", str(out),
@@ -191,6 +192,7 @@ def test_cli_export_set_pid_gain(tmp_path):
     assert doc == json.loads(json.dumps(export.model_document(P.replace(pid_kp_x=0.3))))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("item, message", [
     ("pid_kd_x=0.1", "pid_kd_x cannot be set"),
     ("pid_kp_x=fast", "'pid_kp_x': 'fast' is not a number"),

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import sympy as sp
 
 from quadmodel.model import linear, symbolic as s
@@ -9,6 +10,7 @@ def zero(M):
     return sp.simplify(M) == sp.zeros(*M.shape)
 
 
+@pytest.mark.slow
 def test_direction_cosine_matrix_is_orthonormal():
     C = s.bC_e()
     assert zero(C * C.T - sp.eye(3))

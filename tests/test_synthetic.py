@@ -123,6 +123,7 @@ def test_inflow_table_recovers_the_coefficient():
     assert np.all(table["ratio_terminal"] < table["ratio_fit"])
 
 
+@pytest.mark.slow
 def test_identification_intervals_are_honest_over_seeds():
     """Coverage of the 95 % intervals on 20 synthetic flights with the ch. 5.2 noise (20 s
     per axis) lies between the 0.1 % and 99.9 % binomial quantiles for 180 intervals at

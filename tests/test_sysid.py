@@ -180,6 +180,7 @@ def test_identify_runs_the_pipeline_with_dropout_repair():
         sysid.identify(log, "roll", start=10.0, stop=11.0)
 
 
+@pytest.mark.slow
 def test_cli_identify_prints_json(tmp_path):
     import json
     import subprocess
