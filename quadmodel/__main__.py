@@ -7,6 +7,7 @@ import contextlib
 import errno
 import os
 import sys
+import time
 
 from quadmodel import files
 from quadmodel.errors import QuadmodelError
@@ -88,6 +89,22 @@ def _session(text: str) -> int:
     return value
 
 
+#: A delay search of more candidates than this says how far it is on stderr.
+QUIET_SEARCH = 20
+
+
+def _search_progress(label: str):
+    """``progress(done, total)`` of `sysid.fit_oe`'s delay search: a line on stderr at every
+    tenth of a search longer than `QUIET_SEARCH` candidates (each takes ~0.1-0.5 s)."""
+    start = time.monotonic()
+
+    def report(done: int, total: int) -> None:
+        if total > QUIET_SEARCH and done * 10 // total > (done - 1) * 10 // total:
+            print(f"{label}: delay search {done}/{total} candidates "
+                  f"({time.monotonic() - start:.0f} s)", file=sys.stderr, flush=True)
+    return report
+
+
 def _cmd_identify(args: argparse.Namespace) -> int:
     from quadmodel.identification import blackbox, logs, sysid
 
@@ -123,7 +140,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
                 frame, *pairs[a], start=args.start, stop=args.stop,
                 validate=tuple(args.validate) if args.validate else None, order=args.order,
                 delay=args.delay, max_delay=max_delay, covariance=args.covariance,
-                bounds=bounds, model_axis=None if pairs is blackbox.PAIRS else a)
+                bounds=bounds, model_axis=None if pairs is blackbox.PAIRS else a,
+                progress=_search_progress(f"{args.log}, {a} axis"))
         except logs.LogError as exc:            # name the file and the axis
             raise logs.LogError(f"{args.log}, {a} axis: {exc}") from None
         for line in fits[a].warnings:

@@ -27,7 +27,7 @@ from quadmodel.identification.logs import AXIS_STICK, RATE_HZ, LogError, body_ra
 __all__ = ["zoh", "simulate_tf", "fit_percent", "bartlett_lag", "MAX_CONDITION",
            "hac_covariance", "Validation", "COVARIANCES", "Fit", "fit_oe", "validate_fit",
            "ResidualTests", "residual_tests", "fit_columns", "identify", "identify_axes",
-           "summary", "fits_table", "plot_fits"]
+           "summary", "fits_table", "plot_fits", "MIN_DELAYED_SHARE", "max_delay_limit"]
 
 
 # --- output-error fit of eq. 4.1 ----------------------------------------------------------
@@ -308,16 +308,32 @@ def _fit_once(u, y, T, order, delay, covariance, lag, bounds) -> Fit:
                at_bound=at_bound, y=y.copy())
 
 
+#: The delay search ranks its candidates by their residual sums over the same samples, and a
+#: candidate delayed by d samples has no model output over the first d of them: every
+#: candidate must leave the model at least this share of the segment to fit, so that the
+#: sums compare fits of (nearly) the same data rather than a shrinking remainder.
+MIN_DELAYED_SHARE = 0.9
+
+
+def max_delay_limit(samples: int, order: int = 2) -> int:
+    """The largest `max_delay` [samples] of ``delay="auto"`` on a segment of `samples`:
+    every candidate keeps `MIN_DELAYED_SHARE` of the fitted samples (``k >= order``)."""
+    return max(int((1.0 - MIN_DELAYED_SHARE) * (samples - order)), 0)
+
+
 def fit_oe(u, y, T: float = 1.0 / RATE_HZ, order: int = 2, delay: int | str = 0, *,
            covariance: str = "hac", lag: int | None = None, max_delay: int = 10,
-           bounds: dict | None = None, names: tuple[str, str] = ("input", "output")) -> Fit:
+           bounds: dict | None = None, names: tuple[str, str] = ("input", "output"),
+           progress=None) -> Fit:
     """Output-error (PEM with OE noise model) fit of eq. 4.1-4.3: minimise
     ``sum_k (y[k] - H(theta) * u[k])^2`` over ``k >= order``, the model simulated from rest
     by ZOH at `T` [s] with an input delay of `delay` samples.
 
     - ``delay="auto"`` fits every integer delay ``0..max_delay`` and keeps the one with the
       smallest residual sum of squares (all fits use the same samples); a candidate whose
-      fit diverges is skipped and named in ``Fit.warnings``.
+      fit diverges is skipped and named in ``Fit.warnings``. `max_delay` may be at most
+      `max_delay_limit` of the segment (a tenth of it); ``progress(done, total)``, if
+      given, is called after each candidate.
     - Before fitting, `excitation.check_input` refuses a constant input or output and an
       input that moves in fewer than `excitation.MIN_ACTIVE_SAMPLES` samples; `names`
       (input, output) name the columns in its messages.
@@ -355,14 +371,22 @@ def fit_oe(u, y, T: float = 1.0 / RATE_HZ, order: int = 2, delay: int | str = 0,
     if isinstance(delay, str):
         if delay != "auto":
             raise LogError(f"delay must be a number of samples or 'auto', got {delay!r}")
-        if not 0 <= max_delay < len(u) // 2:
-            raise LogError(f"max_delay must be in [0, {len(u) // 2}) samples, got {max_delay}")
+        limit = max_delay_limit(len(u), order)
+        if (isinstance(max_delay, bool) or int(max_delay) != max_delay
+                or not 0 <= max_delay <= limit):
+            raise LogError(
+                f"max_delay (--max-delay) must be a whole number in [0, {limit}] samples "
+                f"(0-{limit * T:.4g} s) for this segment of {len(u)} samples, so that every "
+                f"candidate delay leaves the fit {MIN_DELAYED_SHARE:.0%} of it; got "
+                f"{max_delay!r}: search fewer delays or fit a longer segment")
         fits, failed = [], {}
-        for d in range(max_delay + 1):
+        for d in range(int(max_delay) + 1):
             try:
                 fits.append(_fit_one(u, y, T, order, d, covariance, lag, bounds, names))
             except LogError as why:
                 failed[d] = str(why)
+            if progress is not None:
+                progress(d + 1, int(max_delay) + 1)
         if not fits:
             raise LogError(f"no delay in 0..{max_delay} samples gives a fit: {failed[0]}")
         best = min(fits, key=lambda f: float(f.residuals @ f.residuals))
@@ -445,7 +469,8 @@ def fit_columns(frame: pd.DataFrame, input: str, output: str, *, time: str = "t"
                 validate: tuple[float, float] | None = None, order: int = 2,
                 delay: int | str = 0, max_delay: int = 10, covariance: str = "hac",
                 lag: int | None = None, bounds: dict | None = None,
-                min_samples: int = 200, model_axis: str | None = None) -> Fit:
+                min_samples: int = 200, model_axis: str | None = None,
+                progress=None) -> Fit:
     """`fit_oe` of column `output` against column `input` of a uniformly sampled tidy
     `frame` (any pair: stick -> body rate for a Vicon log, rate command -> gyro rate for a
     Betaflight log) on ``[start, stop)`` seconds from the first sample of column `time`.
@@ -459,7 +484,7 @@ def fit_columns(frame: pd.DataFrame, input: str, output: str, *, time: str = "t"
     ``model_axis`` (roll, pitch, yaw) says the pair is a Vicon log's stick -> body rate:
     before fitting, `excitation.check_vicon_pair` reports the stick's power in the band of
     the eq. 4.4-4.6 model and refuses a gain that betrays a unit slip (angles in degrees,
-    sticks in +-1).
+    sticks in +-1). `progress`: as in `fit_oe`.
     """
     if not isinstance(frame, pd.DataFrame):
         raise LogError(f"frame must be a pandas DataFrame, got {type(frame).__name__}")
@@ -499,7 +524,7 @@ def fit_columns(frame: pd.DataFrame, input: str, output: str, *, time: str = "t"
         exc, found = check_vicon_pair(u_all[keep], y_all[keep], T, model_axis, names)
         notes = found + notes
     fit = fit_oe(u_all[keep], y_all[keep], T, order, delay, covariance=covariance, lag=lag,
-                 max_delay=max_delay, bounds=bounds, names=names)
+                 max_delay=max_delay, bounds=bounds, names=names, progress=progress)
     if model_axis is not None:
         fit = replace(fit, excitation=exc)
     validation = None if held is None else validate_fit(fit, u_all[held], y_all[held], t[held])
