@@ -292,6 +292,22 @@ def test_cli_session_and_warnings(short, raw, header_end, tmp_path, capsys):
     assert "--session applies to Betaflight .bbl/.bfl files only" in capsys.readouterr().err
 
 
+def test_cli_says_which_session_it_fits_when_the_first_is_empty(short, raw, header_end,
+                                                                 tmp_path, capsys):
+    """An arm of no duration before the flight: one warning line, on stderr and in the JSON
+    entry of every axis, naming the empty session and the one fitted."""
+    path = write(tmp_path, "empty-first.BBL", raw[:header_end] + short)
+    code = main(["identify", str(path), "--axis", "all", "--start", "0.5", "--stop", "3.5",
+                 "--json"])
+    captured = capsys.readouterr()
+    assert code == 0
+    said = "empty-first.BBL holds 2 sessions; empty, skipped: 1; using session 2"
+    assert captured.err.count(said) == 1 and f"warning: {said}\n" in captured.err
+    fits = json.loads(captured.out)
+    assert [f["axis"] for f in fits] == ["roll", "pitch", "yaw"]
+    assert all(f["warnings"][0] == said for f in fits)
+
+
 def test_cli_refuses_a_damaged_file_in_one_line(raw, tmp_path, capsys, no_hang):
     cut = write(tmp_path, "cut.BBL", raw[:300_000] + raw[700_000:1_000_000])
     assert main(["identify", str(cut)]) == 2

@@ -106,6 +106,31 @@ def test_content_is_sniffed_and_named(files, capsys, name, kind, says):
     assert "Error tokenizing" not in line and "codec" not in line and "EOFError" not in line
 
 
+def test_a_comment_in_latin_1_is_read_as_text(tmp_path, flight, capsys):
+    """A '#' comment is not data, so its encoding does not matter: the log reads as the same
+    log without it, at any line. A data line that is not UTF-8 is refused naming the line,
+    as text in another encoding, never as binary data."""
+    body = flight[(flight["t"] >= 60) & (flight["t"] < 90)].to_csv(index=False).encode()
+    plain = tmp_path / "plain.csv"
+    plain.write_bytes(body)
+    commented = tmp_path / "commented.csv"
+    commented.write_bytes("# pilot: José\n".encode("latin-1") + body)
+    assert logs.sniff(commented) == "text"
+    pd.testing.assert_frame_equal(logs.load_log(commented), logs.load_log(plain))
+    lines = body.split(b"\n")
+    packed = tmp_path / "late.csv.gz"     # past the first 4096 bytes, and compressed
+    packed.write_bytes(gzip.compress(b"\n".join(lines[:500] + ["# Møller".encode("latin-1")]
+                                                + lines[500:])))
+    pd.testing.assert_frame_equal(logs.load_log(packed), logs.load_log(plain))
+    results = [run(capsys, path, "--axis", "roll", "--json") for path in (commented, plain)]
+    assert results[0][0] == 0 and results[0] == results[1]
+    lines[40] += " é".encode("latin-1")
+    (bad := tmp_path / "bad.csv").write_bytes(b"\n".join(lines))
+    line = refused(capsys, bad, "--axis", "roll")
+    assert line == (f"error: {bad}, line 41: text in an encoding other than UTF-8 (byte 0xe9 "
+                    f"at character {len(lines[40])}); save the log as UTF-8")
+
+
 def test_a_folder_is_not_a_log(files, capsys):
     assert "is a folder, not a log file" in refused(capsys, files / "folder.csv")
 
@@ -175,11 +200,33 @@ def test_a_large_but_possible_gain_is_warned_not_refused(tmp_path, flight, capsy
                  "degrees convert"),
 ])
 def test_angles_out_of_range_name_degrees(tmp_path, flight, capsys, angle, value, says):
+    """Half a second of the log beyond the range: a stretch in another unit, not a spike."""
     log = flight.iloc[:3000].copy()
-    log.loc[1000, angle] = value
+    log.loc[1000:1049, angle] = value
     with pytest.raises(logs.LogError, match=says):
         logs.validate_log(log)
     assert "wrap the angle" not in refused(capsys, written(tmp_path, log))
+
+
+@pytest.mark.parametrize("angle, rows, values, says", [
+    ("phi", [800], [1e300], r"column 'phi', row 800: 1e\+300 rad is a non-physical single "
+                            r"sample, beyond \+-1.57 rad between neighbours within it "
+                            r"\(-?\d\.\d+(e-\d+)?, -?\d\.\d+(e-\d+)? rad\); drop or "
+                            r"interpolate it"),
+    ("theta", [700, 1500], [-40.0, 1e9], r"column 'theta', row 700: -40 rad is a "
+                                          r"non-physical single sample \(2 such samples, "
+                                          r"the first here\)"),
+    ("psi", [900], [7.0], r"column 'psi', row 900: 7 rad is a non-physical single sample, "
+                          r"beyond \+-3.14 rad"),
+])
+def test_a_lone_non_physical_sample_is_named_not_taken_for_degrees(
+        tmp_path, flight, capsys, angle, rows, values, says):
+    log = flight.iloc[:3000].copy()
+    log.loc[rows, angle] = values
+    with pytest.raises(logs.LogError, match=says):
+        logs.validate_log(log)
+    line = refused(capsys, written(tmp_path, log))
+    assert "degrees" not in line and f"row {rows[0]}" in line
 
 
 def test_sticks_in_plus_minus_one_are_refused(tmp_path, flight, capsys):
@@ -321,6 +368,40 @@ def test_delay_auto_with_max_delay_40_on_the_synthetic_log(capsys):
     assert code == 0, err
     (s,) = json.loads(out)
     assert s["delay"] == 0                  # the synthetic flight has no input delay
+
+
+def test_a_delay_search_too_long_for_its_segment_is_refused_at_once(capsys):
+    """--max-delay 5000 on the 180-s (18000-sample) log: 5001 fits of 18000 samples would run
+    for half an hour; every candidate must leave the fit 90 % of the segment, so at most a
+    tenth of it (1799 samples) may be searched, and the refusal says so before any fit."""
+    line = refused(capsys, NOISY, "--axis", "roll", "--delay", "auto", "--max-delay", "5000")
+    assert line.endswith("roll axis: max_delay (--max-delay) must be a whole number in "
+                         "[0, 1799] samples (0-17.99 s) for this segment of 18000 samples, so "
+                         "that every candidate delay leaves the fit 90% of it; got 5000: "
+                         "search fewer delays or fit a longer segment")
+
+
+def test_the_delay_search_bound_and_its_progress(capsys):
+    rng = np.random.default_rng(3)
+    u = np.repeat(rng.choice([-20.0, 20.0], 30), 10)              # 300 samples, 3 s
+    y = sysid.simulate_tf(B0_PHI, (A1_PHI, A0_PHI), u, 0.01, delay=2)
+    assert sysid.max_delay_limit(300) == 29
+    calls = []
+    fit = sysid.fit_oe(u, y, 0.01, delay="auto", max_delay=29,
+                       progress=lambda done, total: calls.append((done, total)))
+    assert fit.delay == 2 and calls == [(k, 30) for k in range(1, 31)]
+    for bad in (30, -1, 2.5):
+        with pytest.raises(logs.LogError, match=r"must be a whole number in \[0, 29\] samples "
+                                                r"\(0-0.29 s\) for this segment of 300"):
+            sysid.fit_oe(u, y, 0.01, delay="auto", max_delay=bad)
+    # The command line says how far a search of more than 20 candidates is, in ten lines.
+    code, out, err = run(capsys, NOISY, "--axis", "roll", "--start", "60", "--stop", "63",
+                         "--delay", "auto", "--max-delay", "25", "--json")
+    assert code == 0
+    progress = [line for line in err if "delay search" in line]
+    assert len(progress) == 10 and progress[-1].startswith(
+        f"{NOISY}, roll axis: delay search 26/26 candidates (")
+    assert all(line in progress or line.startswith("warning: ") for line in err)
 
 
 def test_max_delay_without_delay_auto_is_a_usage_error(tmp_path, flight, capsys):

@@ -14,6 +14,7 @@ their fits; `sysid`, `blackbox` and `experiments` raise it too.
 from __future__ import annotations
 
 import gzip
+import io
 import re
 import zlib
 from pathlib import Path
@@ -129,6 +130,7 @@ def _check_angle_unit(log: pd.DataFrame) -> None:
     fix = "convert phi, theta and psi with numpy.radians"
     for c in ANGLES:
         a = np.abs(log[c].to_numpy())
+        _check_spikes(log[c].to_numpy(), c, np.pi if c == "psi" else np.pi / 2, "rad")
         row = int(np.argmax(a))
         if a[row] > 2 * np.pi + 1e-9:
             raise LogError(f"column {c!r}: values up to {a[row]:.1f} look like degrees; {fix}")
@@ -141,6 +143,25 @@ def _check_angle_unit(log: pd.DataFrame) -> None:
             raise LogError(f"column {c!r}, row {row}: {log[c].iloc[row]:.3f} rad is outside "
                            "+-pi; if yaw is in radians wrap it with (psi + pi) % (2 pi) - pi, "
                            f"if the angles are in degrees {fix}")
+
+
+def _check_spikes(v: np.ndarray, column: str, limit: float, unit: str) -> None:
+    """Refuse non-physical single samples of column `column`: beyond twice the physical
+    `limit` while both neighbours are within it. A log in another unit leaves the range in
+    runs (at 100 Hz a flown signal moves little per sample), so it is left to the unit
+    checks; a spike is a logging or transfer fault of one sample."""
+    a = np.abs(v)
+    out = a > limit
+    spike = (a > 2.0 * limit) & ~np.r_[False, out[:-1]] & ~np.r_[out[1:], False]
+    if not spike.any() or (out & ~spike).any():
+        return
+    rows = np.flatnonzero(spike)
+    row = int(rows[0])
+    near = ", ".join(f"{v[k]:.4g}" for k in (row - 1, row + 1) if 0 <= k < len(v))
+    more = "" if len(rows) == 1 else f" ({len(rows)} such samples, the first here)"
+    raise LogError(f"column {column!r}, row {row}: {v[row]:.4g} {unit} is a non-physical "
+                   f"single sample{more}, beyond +-{limit:.3g} {unit} between neighbours "
+                   f"within it ({near} {unit}); drop or interpolate it")
 
 
 def _check_stick_unit(log: pd.DataFrame) -> None:
@@ -173,7 +194,8 @@ SUFFIX_KIND = {".csv": "text", ".csv.gz": "gzip", ".parquet": "parquet", ".pq": 
 
 def sniff(path: str | Path) -> str:
     """What `path` holds by its content, a key of `KINDS`: gzip magic ``1f 8b``, Parquet
-    magic ``PAR1``, the blackbox header ``H Product:Blackbox``, UTF-8 text, or binary."""
+    magic ``PAR1``, the blackbox header ``H Product:Blackbox``, text (in any 8-bit encoding),
+    or binary."""
     with open(path, "rb") as fh:
         head = fh.read(4096)
     if not head:
@@ -184,12 +206,14 @@ def sniff(path: str | Path) -> str:
         return "parquet"
     if head.lstrip().startswith(b"H Product:Blackbox"):
         return "blackbox"
-    try:
-        head.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        if exc.start < len(head) - 3:       # not just a character cut at the 4096th byte
-            return "binary"
-    return "binary" if b"\x00" in head else "text"
+    # Text in any 8-bit encoding (a latin-1 comment, say) has no control bytes but tab, line
+    # and page breaks and escape; binary data has them within its first few hundred bytes.
+    # Which encoding the text is in is `_read_csv`'s question.
+    return "binary" if _CONTROL_BYTES.search(head) else "text"
+
+
+#: Bytes that plain text of any 8-bit encoding does not hold.
+_CONTROL_BYTES = re.compile(rb"[\x00-\x08\x0e-\x1a\x1c-\x1f\x7f]")
 
 
 def _suffix(path: Path) -> str:
@@ -210,10 +234,38 @@ def _mismatch(path: Path, suffix: str, kind: str) -> str:
             + (" (header 'H Product:Blackbox')" if kind == "blackbox" else "") + f"; {fix}")
 
 
+def _utf8_text(path: Path, data: bytes) -> str:
+    """The UTF-8 text of a CSV file's `data` whose comment lines (``#``) may be in another
+    encoding: they are not data, so they are decoded as latin-1 and dropped by the reader.
+    Binary data, and a data line that is not UTF-8, are refused naming the line."""
+    if _CONTROL_BYTES.search(data):
+        at = _CONTROL_BYTES.search(data).start()
+        what = "decompresses to" if path.name.lower().endswith(".gz") else "holds"
+        raise LogError(f"{path}: {what} binary data at byte {at:,}, not CSV text; check "
+                       "that this is the flight log you meant")
+    lines = data.split(b"\n")
+    for number, line in enumerate(lines, 1):
+        try:
+            lines[number - 1] = line.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            if not line.lstrip().startswith(b"#"):
+                raise LogError(f"{path}, line {number}: text in an encoding other than UTF-8 "
+                               f"(byte 0x{line[exc.start]:02x} at character {exc.start + 1}); "
+                               "save the log as UTF-8") from None
+            lines[number - 1] = line.decode("latin-1")
+    return "\n".join(lines)
+
+
 def _read_csv(path: Path) -> pd.DataFrame:
-    """`pandas.read_csv` with its parser, codec and gzip errors as sentences about the file."""
+    """`pandas.read_csv` with its parser, codec and gzip errors as sentences about the file;
+    a file that is not all UTF-8 is read through `_utf8_text`."""
     try:
-        return pd.read_csv(path, comment="#")
+        try:
+            return pd.read_csv(path, comment="#")
+        except UnicodeDecodeError:
+            opener = gzip.open if path.name.lower().endswith(".gz") else open
+            with opener(path, "rb") as fh:
+                return pd.read_csv(io.StringIO(_utf8_text(path, fh.read())), comment="#")
     except pd.errors.EmptyDataError:
         raise LogError(f"{path}: no header row (the table is empty); a log starts with the "
                        f"header {','.join(LOG_COLUMNS)}") from None
@@ -231,10 +283,6 @@ def _read_csv(path: Path) -> pd.DataFrame:
                            "closed; remove the stray quote character") from None
         raise LogError(f"{path}: not a readable CSV table ({text}); write it as "
                        "comma-separated text with one header row") from None
-    except UnicodeDecodeError as exc:
-        what = "decompresses to" if path.name.lower().endswith(".gz") else "holds"
-        raise LogError(f"{path}: {what} binary data at byte {exc.start}, not CSV text; "
-                       "check that this is the flight log you meant") from None
     except (EOFError, zlib.error, gzip.BadGzipFile) as exc:
         raise LogError(f"{path}: the gzip stream is truncated or damaged ({exc}); copy or "
                        "export the log again") from None
