@@ -29,6 +29,7 @@ matches (`headline`); `check` lists the entries whose verdict differs from ``exp
 
 from __future__ import annotations
 
+from contextlib import contextmanager, suppress
 from dataclasses import asdict, dataclass
 import hashlib
 import pickle
@@ -465,35 +466,66 @@ def _fingerprint(p: Parameters) -> str:
     return h.hexdigest()[:24]
 
 
+def _stored(target: Path | None) -> dict[str, Computed]:
+    if target is None:
+        return {}
+    try:
+        stored = pickle.loads(target.read_bytes())
+    except (OSError, pickle.PickleError, EOFError, AttributeError, TypeError):
+        return {}  # not cached yet, or written by an older Computed: computed again
+    ok = isinstance(stored, dict) and all(isinstance(v, Computed) for v in stored.values())
+    return stored if ok else {}
+
+
+@contextmanager
+def _exclusive(target: Path | None):
+    """Hold an exclusive lock beside `target` (POSIX ``flock``), so that processes started
+    side by side on a cold cache (the report's kernels, the test workers) compute once and
+    the others read; without ``fcntl`` or a writable folder, no lock."""
+    try:
+        import fcntl
+        target.parent.mkdir(parents=True, exist_ok=True)
+        handle = open(target.with_suffix(".lock"), "a")
+    except (ImportError, OSError, AttributeError):
+        yield
+        return
+    with handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            with suppress(OSError):
+                fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 def computations(p: Parameters, ids, cache: Path | str | None = CACHE) -> dict[str, Computed]:
     """``COMPUTE[i](p)`` for each of `ids` that has a computation, kept on disk in `cache`
     under a fingerprint of the package's code, its data and `p`: the first call computes
     (about 25 s of CPU for the whole table: the 2000 simulated landings of ch. 15 and the
     ch. 14 campaign), later ones, in any process, read them (well under a second), whatever
-    published table they judge. Any edit to code or data changes the fingerprint; an
-    unreadable or unwritable cache is recomputed, not an error."""
+    published table they judge; a process that finds another computing waits for it. Any
+    edit to code or data changes the fingerprint; an unreadable or unwritable cache is
+    recomputed, not an error."""
     target = None
     if cache is not None:
         try:
             target = Path(cache) / f"computed-{_fingerprint(p)}.pkl"
         except OSError:
             target = None
-    known: dict[str, Computed] = {}
-    if target is not None:
-        try:
-            stored = pickle.loads(target.read_bytes())
-            if isinstance(stored, dict) and all(isinstance(v, Computed) for v in stored.values()):
-                known = stored
-        except (OSError, pickle.PickleError, EOFError, AttributeError, TypeError):
-            pass  # not cached yet, or written by an older Computed: computed again below
-    missing = [i for i in dict.fromkeys(ids) if i in COMPUTE and i not in known]
-    known = {**known, **{i: COMPUTE[i](p) for i in missing}}
-    if missing and target is not None:
-        try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            files.write_bytes(target, pickle.dumps(known))
-        except (OSError, files.OutputError):
-            pass  # a read-only checkout computes every time
+    wanted = [i for i in dict.fromkeys(ids) if i in COMPUTE]
+    known = _stored(target)
+    if all(i in known for i in wanted):
+        return known
+    with _exclusive(target):
+        known = _stored(target)             # another process may have written it meanwhile
+        missing = [i for i in wanted if i not in known]
+        known = {**known, **{i: COMPUTE[i](p) for i in missing}}
+        if missing and target is not None:
+            try:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                files.write_bytes(target, pickle.dumps(known))
+            except (OSError, files.OutputError):
+                pass  # a read-only checkout computes every time
     return known
 
 

@@ -147,6 +147,30 @@ def test_disk_cache_round_trip(tmp_path, monkeypatch):
         "a": scorecard.Computed(2 * Parameters().m)}        # unwritable: computed, no error
 
 
+def test_side_by_side_processes_compute_once(tmp_path, monkeypatch):
+    """Kernels or test workers started together on a cold cache: one computes, the others
+    wait for its file and read it (the lock is per open file, so threads show it too)."""
+    import threading
+    import time
+
+    calls = []
+
+    def compute(p):
+        calls.append(1)
+        time.sleep(0.3)
+        return scorecard.Computed(1.0)
+
+    monkeypatch.setattr(scorecard, "COMPUTE", {"a": compute})
+    results = []
+    threads = [threading.Thread(target=lambda: results.append(
+        scorecard.computations(Parameters(), ["a"], tmp_path))) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(calls) == 1 and results == [{"a": scorecard.Computed(1.0)}] * 3
+
+
 def test_conclusions_count_the_rows():
     rows = [_row(0), _row(1, verdict="deviates", note="the reason"),
             _row(2, evidence="calibrated"), _row(3, source="ch. 15", verdict="deviates",
