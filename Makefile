@@ -121,7 +121,7 @@ data: venv
 # Computed output, committed: the plant additions fitted to Table 14.1 (deterministic, ~1 min).
 .PHONY: calibrate
 calibrate: venv
-	$(PY) -m quadmodel.simulation.calibrate data/calibrated/table_14_1_fit.toml
+	$(PY) -m quadmodel calibrate data/calibrated/table_14_1_fit.toml
 
 # Computed output, committed: notebook 16.5's landing Monte Carlo, 8 x 1000 runs of seed 0
 # and 8 x 300 near-ground turbulence runs (deterministic, ~5 min on 2 cores);
@@ -135,9 +135,10 @@ landing-results: venv
 	LR.write_campaigns("data/landing/turbulence.csv", 300, 0, version=version, executor=pool, \
 	                   campaigns=LR.TURBULENCE_CAMPAIGNS, name="TURBULENCE_CAMPAIGNS")'
 
-# pytest-xdist: one worker per core; TEST_WORKERS=1 runs in one process (-n 0).
+# pytest-xdist: one worker per core; TEST_WORKERS=1 runs in one process (-n 0). worksteal:
+# a worker that runs out takes tests queued for the other, so neither idles at the end.
 TEST_WORKERS ?= auto
-XDIST = -n $(if $(filter 1,$(TEST_WORKERS)),0,$(TEST_WORKERS))
+XDIST = $(if $(filter 1,$(TEST_WORKERS)),-n 0,-n $(TEST_WORKERS) --dist worksteal)
 
 # The PDF and HTML tests need the report's Debian packages: `make test` installs them as
 # `make report` does, so it passes alone on a fresh machine, before or after `make report`.

@@ -1,4 +1,5 @@
 import os
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -68,3 +69,30 @@ def pytest_collection_modifyitems(config, items):
     take them before the thousand short tests, so no worker is left running a notebook it
     was handed last while the other waits. The tests do not depend on their order."""
     items.sort(key=lambda item: not item.nodeid.startswith("tests/test_notebooks.py::"))
+
+
+@dataclass(frozen=True)
+class Completed:
+    """What a command gave, as `subprocess.run` reports it."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture
+def run_cli(capsys):
+    """``python -m quadmodel ARGS`` run in this process (``main([...])``, usage errors
+    included): its `Completed` exit code, stdout and stderr. For the tests whose subject is
+    the command, not the process boundary (those start ``sys.executable``)."""
+    from quadmodel.__main__ import main
+
+    def run(*args) -> Completed:
+        capsys.readouterr()
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:            # argparse's usage errors
+            code = exc.code
+        out, err = capsys.readouterr()
+        return Completed(code, out, err)
+    return run

@@ -5,8 +5,6 @@ messages of the root searches name the input (class 10)."""
 import dataclasses
 import math
 import re
-import subprocess
-import sys
 
 import control as ct
 import numpy as np
@@ -21,11 +19,6 @@ from quadmodel.model.parameters import (ParameterError, Parameters, Range, descr
                                         valid_range, with_overrides)
 
 FIELDS = dataclasses.fields(Parameters)
-
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "quadmodel", *args], capture_output=True,
-                          text=True, timeout=300)
 
 
 # --- ranges -------------------------------------------------------------------------------
@@ -218,20 +211,18 @@ def test_a_non_finite_computed_value_deviates():
         scorecard.COMPUTE["eq-11.30-poles"] = fn
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("args, message", [
     (("scorecard", "--set", "q1e_x=0"), "'q1e_x' must be > 0"),
     (("scorecard", "--set", "ki_z=1e12"), "has a pole at |z| = 1108"),
 ])
-def test_cli_refuses_with_one_line_and_exit_2(args, message):
+def test_cli_refuses_with_one_line_and_exit_2(args, message, run_cli):
     out = run_cli(*args)
     assert out.returncode == 2 and out.stdout == ""
     assert message in out.stderr and out.stderr.count("\n") == 1
     assert "Traceback" not in out.stderr
 
 
-@pytest.mark.slow
-def test_cli_export_writes_nothing_for_an_unstable_design(tmp_path):
+def test_cli_export_writes_nothing_for_an_unstable_design(tmp_path, run_cli):
     target = tmp_path / "m.json"
     out = run_cli("export", str(target), "--set", "ki_z=1e4")
     assert out.returncode == 2 and "ki_z=10000 (default 2)" in out.stderr

@@ -9,8 +9,6 @@ designed at the wrong rate does not coincide with the right one.
 """
 
 import json
-import subprocess
-import sys
 
 import control as ct
 import numpy as np
@@ -179,29 +177,23 @@ def test_set_pid_gain_reaches_the_controller_and_the_analysis():
     assert np.count_nonzero(dD) == 2
 
 
-@pytest.mark.slow
-def test_cli_export_set_pid_gain(tmp_path):
+def test_cli_export_set_pid_gain(tmp_path, run_cli):
     out = tmp_path / "model.json"
-    done = subprocess.run([sys.executable, "-m", "quadmodel", "export", str(out),
-                           "--set", "pid_kp_x=0.3", "--set", "T=0.02",
-                           "--set", "pid_cutoff_hz=10"], capture_output=True, text=True,
-                          timeout=300)
+    done = run_cli("export", out, "--set", "pid_kp_x=0.3", "--set", "T=0.02",
+                   "--set", "pid_cutoff_hz=10")
     assert done.returncode == 0, done.stderr
     doc = json.loads(out.read_text())
     assert (doc["params"]["pid_kp_x"], doc["T"]) == (0.3, 0.02)
     assert doc == json.loads(json.dumps(export.model_document(P.replace(pid_kp_x=0.3))))
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("item, message", [
     ("pid_kd_x=0.1", "pid_kd_x cannot be set"),
     ("pid_kp_x=fast", "'pid_kp_x': 'fast' is not a number"),
     ("T=0.02", "'pid_cutoff_hz' (25 Hz) must be below the Nyquist frequency"),
 ])
-def test_cli_rejects_a_bad_pid_setting_by_name(tmp_path, item, message):
-    done = subprocess.run([sys.executable, "-m", "quadmodel", "export",
-                           str(tmp_path / "m.json"), "--set", item], capture_output=True,
-                          text=True, timeout=300)
+def test_cli_rejects_a_bad_pid_setting_by_name(tmp_path, item, message, run_cli):
+    done = run_cli("export", tmp_path / "m.json", "--set", item)
     assert done.returncode != 0
     assert message in done.stderr
     assert not (tmp_path / "m.json").exists()

@@ -69,13 +69,7 @@ def test_malformed_published_file_is_rejected(tmp_path):
         scorecard.load_published(bad)
 
 
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "quadmodel", *args], capture_output=True,
-                          text=True, timeout=300)
-
-
-@pytest.mark.slow
-def test_cli_scorecard_json_has_the_required_fields():
+def test_cli_scorecard_json_has_the_required_fields(run_cli):
     out = run_cli("scorecard", "--json")
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
@@ -86,8 +80,7 @@ def test_cli_scorecard_json_has_the_required_fields():
     assert {d["evidence"] for d in data} == set(published.EVIDENCE)
 
 
-@pytest.mark.slow
-def test_cli_export_writes_the_model_and_overrides_flow_downstream(tmp_path):
+def test_cli_export_writes_the_model_and_overrides_flow_downstream(tmp_path, run_cli):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     assert run_cli("export", str(a)).returncode == 0
     assert run_cli("export", str(b), "--set", "m=0.62", "--set", "If=-0.30").returncode == 0
@@ -114,10 +107,9 @@ def test_cli_export_writes_the_model_and_overrides_flow_downstream(tmp_path):
     assert dc and dc["Q2"][2][2] == 0.2 and dc["Ks"][2][2] < da["Ks"][2][2]
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("arg, message", [("mass=1", "unknown parameter"),
                                           ("m=abc", "not a number"), ("m", "NAME=VALUE")])
-def test_cli_rejects_bad_overrides(tmp_path, arg, message):
+def test_cli_rejects_bad_overrides(tmp_path, arg, message, run_cli):
     out = run_cli("export", str(tmp_path / "x.json"), "--set", arg)
     assert out.returncode == 2 and message in out.stderr
     assert not (tmp_path / "x.json").exists()
@@ -210,7 +202,8 @@ def test_check_exits_1_and_prints_only_the_differing_entries(tmp_path, capsys, r
 @pytest.mark.slow
 def test_check_exit_code_of_the_real_command(tmp_path):
     path = table_with(tmp_path, "fig-8.8-phase-margin", "expected", '"deviates"')
-    out = run_cli("scorecard", "--check", "--published", str(path))
+    out = subprocess.run([sys.executable, "-m", "quadmodel", "scorecard", "--check",
+                          "--published", str(path)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 1, out.stderr
     assert "fig-8.8-phase-margin" in out.stdout
 
