@@ -181,9 +181,23 @@ def _cmd_identify(args: argparse.Namespace) -> int:
                   f"band {x['band'][0]:.3g}-{x['band'][1]:.3g} rad/s of the model's poles; "
                   f"active in ~{x['active_samples']:.0f} samples; rate/model gain "
                   f"{x['gain_ratio']:.3g}")
-    if args.plot:
+    if args.plot is not None:
         print(f"wrote {args.plot}")
     return 0
+
+
+def _stop(executor) -> None:
+    """Ctrl-C: drop the chunks not started and end the local workers now (they ignore
+    SIGINT, `landing_campaign.worker_pool`), rather than wait for the ones running."""
+    if executor is None or not hasattr(executor, "shutdown"):
+        return
+    # concurrent.futures has no public way to stop a running task: end its processes
+    # (taken before shutdown, which forgets them).
+    processes = list((getattr(executor, "_processes", None) or {}).values())
+    executor.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        with contextlib.suppress(OSError, AttributeError):
+            process.terminate()
 
 
 def _positive_seconds(text: str) -> int:
@@ -212,14 +226,33 @@ def _whole(name: str, lo: int, hi: int, example: str):
 
 
 def _speed(text: str) -> float:
+    from quadmodel.simulation.landing_campaign import AREA, MAX_SPEED, MIN_SPEED
+
     try:
         value = float(text)
     except ValueError:
         value = float("nan")
-    if not 0 < value <= 1.0:
-        raise argparse.ArgumentTypeError(f"--speed takes the platform speed in (0, 1] m/s "
-                                         f"(Test 8 drives 0.3), got {text!r}")
+    if not MIN_SPEED <= value <= MAX_SPEED:
+        raise argparse.ArgumentTypeError(
+            f"--speed takes the platform speed in [{MIN_SPEED:g}, {MAX_SPEED:g}] m/s (Test 8 "
+            f"drives 0.3; slower, no path of the predictor's statistics reaches a wall of the "
+            f"{AREA:g} m arena), got {text!r}")
     return value
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from quadmodel.simulation import calibrate
+
+    out = files.check_output(calibrate.CALIBRATED if args.out is None else args.out,
+                             "calibration file", probe=True)   # before the minute of fitting
+    start = time.monotonic()
+    result = calibrate.fit()
+    calibrate.write(result, out)
+    print(f"wrote {out} in {time.monotonic() - start:.0f} s: "
+          + ", ".join(f"{n} = {result.estimates[n]:.4g}" for n in calibrate.FITTED))
+    print(result.cells[["controller", "axis", "metric", "flown", "simulated", "ratio"]]
+          .to_string(index=False))
+    return 0
 
 
 def _cmd_land(args: argparse.Namespace) -> int:
@@ -229,10 +262,12 @@ def _cmd_land(args: argparse.Namespace) -> int:
     if args.one and (args.workers or args.scheduler):
         raise lc.LandingCampaignError("--one flies a single landing here; drop --workers "
                                       "and --scheduler")
-    if args.plot and not args.one:
+    if args.plot is not None and not args.one:
         raise lc.LandingCampaignError("--plot draws one landing: add --one")
-    if args.plot:
-        files.check_output(args.plot, "plot file")
+    if args.plot is not None:
+        # Before flying: an empty name, a missing extension or type and an unwritable
+        # folder fail at once, as `identify --plot` does.
+        files.check_figure_path(args.plot, probe=True)
     if args.take_off and args.baseline:
         raise lc.LandingCampaignError("--baseline is the ch. 15 descent; it has no take-off")
     setup = lc.LandingSetup(speed=args.speed, controller=args.controller,
@@ -243,13 +278,16 @@ def _cmd_land(args: argparse.Namespace) -> int:
               if args.set else None)
     if args.one:
         result = lc.fly_landings(setup, [0], args.seed, params=params, record=[0])
-        if args.plot:
-            lc.figure_landing(result, 0).savefig(args.plot, dpi=120)
+        if args.plot is not None:
+            files.save_figure(lc.figure_landing(result, 0), args.plot, dpi=120)
     else:
         executor = _executor(args)
         try:
             result = lc.run_landings(setup, args.runs, args.seed, params=params,
                                      executor=executor, progress=not args.json)
+        except KeyboardInterrupt:
+            _stop(executor)
+            raise
         finally:
             if executor is not None:
                 executor.shutdown() if hasattr(executor, "shutdown") else executor.close()
@@ -285,8 +323,8 @@ def _executor(args: argparse.Namespace):
                                        f"scheduler ({exc}); start one or drop --scheduler"
                                        ) from None
     if args.workers:
-        from concurrent.futures import ProcessPoolExecutor
-        return ProcessPoolExecutor(args.workers)
+        from quadmodel.simulation.landing_campaign import worker_pool
+        return worker_pool(args.workers)
     return None
 
 
@@ -327,6 +365,13 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("file", help="output JSON file")
     _add_set(ex)
     ex.set_defaults(func=_cmd_export)
+
+    cal = sub.add_parser("calibrate", help="refit the plant additions (disturbances, delay) "
+                         "on Table 14.1 and write them as TOML (seeded, ~1 min on 2 cores)")
+    cal.add_argument("out", nargs="?", metavar="OUT",
+                     help="output TOML (default data/calibrated/table_14_1_fit.toml, the "
+                          "plant every study flies)")
+    cal.set_defaults(func=_cmd_calibrate)
 
     idf = sub.add_parser("identify", help="fit eq. 4.1 per axis from a tidy CSV/Parquet log "
                          "(stick -> body rate) or a Betaflight .BBL/.BFL (rate command -> "

@@ -81,13 +81,16 @@ def _is_special(path: Path) -> bool:
     return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
 
 
-def check_output(path: str | os.PathLike, what: str = "output file") -> Path:
+def check_output(path: str | os.PathLike, what: str = "output file", probe: bool = False
+                 ) -> Path:
     """`path` as a `Path` if a file can be written there, else `OutputError` naming it:
-    a folder, a missing parent folder or a parent that is a file. Called before long
-    computations so a typo in the output path fails at once."""
-    path = Path(path)
+    a folder, a missing parent folder or a parent that is a file; with `probe`, also a
+    folder where no file can be created (read-only, no permission: a temporary file is
+    created and removed to find out). Called before long computations so a typo in the
+    output path fails at once."""
     if str(path) in ("", "."):
         raise OutputError(f"{what} {str(path)!r} is empty; give a file name such as model.json")
+    path = Path(path)
     if path.is_dir():
         raise OutputError(f"{path}: is a folder, not a file; give the {what} a name inside "
                           f"it, such as {path / 'NAME'}")
@@ -97,15 +100,22 @@ def check_output(path: str | os.PathLike, what: str = "output file") -> Path:
                           f"(mkdir -p {parent}) or write elsewhere")
     if not parent.is_dir():
         raise OutputError(f"{path}: {parent} is a file, not a folder; choose another path")
+    if probe:
+        try:
+            tempfile.TemporaryFile(dir=parent).close()
+        except OSError as exc:
+            raise OutputError(f"{path}: no file can be written in {parent} "
+                              f"({exc.strerror or exc}); choose a writable folder") from None
     return path
 
 
-def check_figure_path(path: str | os.PathLike) -> Path:
-    """`check_output` plus an image type matplotlib can write, read from the extension
-    (a name without one would silently get ``.png`` appended by ``savefig``)."""
+def check_figure_path(path: str | os.PathLike, probe: bool = False) -> Path:
+    """`check_output` (with `probe`) plus an image type matplotlib can write, read from
+    the extension (a name without one would silently get ``.png`` appended by
+    ``savefig``)."""
     from matplotlib.backend_bases import FigureCanvasBase
 
-    path = check_output(path, "image file")
+    path = check_output(path, "image file", probe)
     kinds = FigureCanvasBase.get_supported_filetypes()
     ext = path.suffix[1:].lower()
     if ext not in kinds:

@@ -525,18 +525,9 @@ def calibrated_cells(p: Parameters, seeds=SEEDS) -> pd.DataFrame:
     return _cells(_fly(p, seeds), targets())
 
 
-def main(argv=None) -> int:
-    """``python -m quadmodel.simulation.calibrate [OUT]``: fit and write (default
-    `CALIBRATED`)."""
-    argv = sys.argv[1:] if argv is None else argv
-    out = Path(argv[0]) if argv else CALIBRATED
-    result = fit()
-    write(result, out)
-    print(f"wrote {out}: " + ", ".join(f"{n} = {result.estimates[n]:.4g}" for n in FITTED))
-    print(result.cells[["controller", "axis", "metric", "flown", "simulated", "ratio"]]
-          .to_string(index=False))
-    return 0
-
-
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # The command is `python -m quadmodel calibrate [OUT]` (help, path checks, Ctrl-C);
+    # this entry point is kept for the old spelling and runs the same command.
+    from quadmodel.__main__ import main
+
+    raise SystemExit(main(["calibrate", *sys.argv[1:]]))

@@ -175,7 +175,12 @@ def _paths_for(seeds, duration, T, path_kwargs) -> list[PlatformPath]:
     return [random_path(duration, s, T, **(path_kwargs or {})) for s in seeds]
 
 
-def platform_statistics(seeds: Sequence[int] = tuple(range(100, 110)), duration: float = 600.0,
+#: [s] Length of each path `platform_statistics` measures by default.
+STATISTICS_DURATION = 600.0
+
+
+def platform_statistics(seeds: Sequence[int] = tuple(range(100, 110)),
+                        duration: float = STATISTICS_DURATION,
                         T: float | None = None, **path_kwargs) -> PlatformStatistics:
     """Measure `PlatformStatistics` on ``random_path(duration, seed, T, **path_kwargs)`` for
     each seed (seeds other than the flights' by default, so the filter is not fitted to

@@ -66,10 +66,10 @@ from quadmodel.simulation.simulate import NOISE_CHUNK, Dropouts, _StackedParamet
 from quadmodel.simulation.surface import (LIFT_OFF, Surface, body_axes, earth_velocity,
                                           rest_on_pad)
 
-__all__ = ["LandingCampaignError", "TASKS", "CONTROLLERS", "START_OFFSET", "MASS_SPREAD",
+__all__ = ["LandingCampaignError", "MIN_SPEED", "MAX_SPEED", "TASKS", "CONTROLLERS", "START_OFFSET", "MASS_SPREAD",
            "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns", "flight_parameters",
            "straight_window", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
-           "summary", "figure_landing"]
+           "summary", "figure_landing", "worker_pool"]
 
 #: What a run flies: a landing from tracking flight, or a take-off from the pad.
 TASKS = ("land", "take-off")
@@ -81,6 +81,13 @@ START_OFFSET = 0.3
 MASS_SPREAD = 0.10
 #: [s] A take-off must reach the tracking height within this time.
 TAKE_OFF_TIMEOUT = 10.0
+#: [m/s] The slowest platform the predictor can be tuned for: its statistics
+#: (`estimators.platform_statistics`) need each path, which starts at the arena's centre, to
+#: reach a wall within its duration, and the farthest wall point, a corner, lies AREA/sqrt(2)
+#: away. Rounded up to 0.1 mm/s.
+MIN_SPEED = math.ceil(AREA / math.sqrt(2) / estimators.STATISTICS_DURATION * 1e4) / 1e4
+#: [m/s] The fastest platform of the study (the Create's top speed is 0.5 m/s).
+MAX_SPEED = 1.0
 #: Samples the platform path extends beyond the flight (the predictor's lead).
 _PATH_MARGIN = 5.0
 
@@ -108,9 +115,11 @@ class LandingSetup:
 
     def __post_init__(self):
         finite_number(self.speed, "speed", LandingCampaignError, nonnegative=True)
-        if not 0 < self.speed <= 1.0:
-            raise LandingCampaignError(f"speed must be in (0, 1] m/s (the platform of Test 8 "
-                                       f"drives 0.3 m/s), got {self.speed}")
+        if not MIN_SPEED <= self.speed <= MAX_SPEED:
+            raise LandingCampaignError(
+                f"speed must be in [{MIN_SPEED:g}, {MAX_SPEED:g}] m/s (the platform of Test 8 "
+                f"drives 0.3 m/s; slower than {MIN_SPEED:g} m/s no path of the predictor's "
+                f"statistics reaches a wall of the {AREA:g} m arena), got {self.speed}")
         if self.controller not in CONTROLLERS:
             raise LandingCampaignError(f"controller must be one of {CONTROLLERS}, got "
                                        f"{self.controller!r}")
@@ -469,6 +478,21 @@ CHUNK = 250
 
 def _fly_chunk(kwargs: dict) -> pd.DataFrame:
     return fly_landings(**kwargs).table
+
+
+def _ignore_interrupt() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def worker_pool(workers: int):
+    """A ``ProcessPoolExecutor`` of `workers` processes for `run_landings` whose workers
+    ignore Ctrl-C: the terminal sends SIGINT to the whole process group, and the parent,
+    not each worker with its own traceback, decides what stops."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(workers, initializer=_ignore_interrupt)
 
 
 def run_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
