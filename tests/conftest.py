@@ -64,13 +64,6 @@ def path(request, monkeypatch):
     return request.param
 
 
-def pytest_collection_modifyitems(config, items):
-    """The notebook executions (5-50 s each) first: under ``-n`` (``make test``) the workers
-    take them before the thousand short tests, so no worker is left running a notebook it
-    was handed last while the other waits. The tests do not depend on their order."""
-    items.sort(key=lambda item: not item.nodeid.startswith("tests/test_notebooks.py::"))
-
-
 @dataclass(frozen=True)
 class Completed:
     """What a command gave, as `subprocess.run` reports it."""

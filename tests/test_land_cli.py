@@ -131,10 +131,12 @@ def test_calibrate_is_a_command_with_help_and_checks_its_path_first(run_cli, mon
 
 
 @pytest.mark.slow
-def test_the_module_entry_point_is_the_same_command():
+def test_the_old_module_entry_point_points_to_the_command():
     """``python -m quadmodel.simulation.calibrate --help`` used to start the fit and would
-    have written a file named --help."""
+    have written a file named --help; now it says where the command is, and does nothing."""
     done = subprocess.run([sys.executable, "-m", "quadmodel.simulation.calibrate", "--help"],
                           cwd=REPO, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0 and "usage: python -m quadmodel calibrate" in done.stdout
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr == ("error: the calibration is a command now: python -m quadmodel "
+                           "calibrate [OUT] (--help for its options)\n")
     assert not (REPO / "--help").exists()
