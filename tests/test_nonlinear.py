@@ -158,3 +158,36 @@ def test_open_loop_broadcasts_like_rhs():
         nonlinear.kernel_parameters(two_runs, 3)
     with pytest.raises(nonlinear.SimulationError, match="substeps"):
         nonlinear.open_loop(np.zeros(15), np.zeros((1, 4)), substeps=0)
+
+
+def test_the_thrust_gain_scales_the_slope_about_hover_on_every_path():
+    """`thrust_gain` k: thrust ``m g + k (thrust(S) - m g)``; the hover stick stays an
+    equilibrium, a collective step moves v3 k times as fast, and `rhs` of a `Parameters`,
+    the numpy RK4 and the compiled loop fly the same plant."""
+    p = Parameters()
+    slow = p.replace(thrust_gain=0.45)
+    s_hover = forces.hover_stick(p)
+    x = np.zeros(15)
+    at_hover = np.array([0.0, 0.0, s_hover, 0.0])
+    assert abs(nonlinear.rhs(x, at_hover, slow, "S_col")[8]) < 1e-12
+    step = at_hover - [0.0, 0.0, 10.0, 0.0]            # less stick: more thrust, climbs
+    dv3 = [nonlinear.rhs(x, step, q, "S_col")[8] for q in (p, slow)]
+    assert dv3[0] < 0 and dv3[1] == pytest.approx(0.45 * dv3[0], rel=1e-12)
+    rng = np.random.default_rng(5)
+    x0 = rng.normal(scale=0.2, size=(3, 15))
+    u = at_hover + rng.uniform(-20, 20, size=(40, 3, 4))
+    gains = np.array([0.45, 1.0, 2.0])
+    per_run = type("P", (), {**{n: getattr(p, n) for n in nonlinear.KERNEL_PARAMETERS},
+                             "thrust_gain": gains})()
+    runs = nonlinear.kernel_parameters(per_run, 3)
+    fast, ref = np.empty((41, 3, 15)), np.empty((41, 3, 15))
+    args = (x0, u, runs, p.T / 2, 2, 0.0, True, False)
+    nonlinear.rk4_zoh(*args, out=fast)
+    nonlinear._rk4_zoh_numpy(*args, ref)
+    np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-12)
+    for b, k in enumerate(gains):
+        alone = nonlinear.open_loop(x0[b], u[:, b], p.replace(thrust_gain=float(k)), "S_col",
+                                    2)
+        np.testing.assert_allclose(alone, fast[:, b], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(fast[:, 1], nonlinear.open_loop(x0[1], u[:, 1], p, "S_col",
+                                                                  2))

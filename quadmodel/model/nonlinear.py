@@ -40,7 +40,7 @@ except ImportError:                       # the numpy integrator below is used i
 
 __all__ = ["N_STATES", "COLLECTIVES", "KERNEL_PARAMETERS", "SimulationError", "rhs",
            "hover_input", "open_loop", "kernel_parameters", "rk4_zoh", "EFFECT_PARAMETERS",
-           "rk4_zoh_effects", "vicon", "numerical_jacobians"]
+           "rk4_zoh_effects", "vicon", "numerical_jacobians", "plant_thrust_coefficients"]
 
 N_STATES = 15
 COLLECTIVES = ("F_z", "S_col")
@@ -54,6 +54,14 @@ EFFECT_PARAMETERS = ("drag_lin", "drag_quad", "motor_tau")
 
 class SimulationError(QuadmodelError):
     """Inputs a simulation cannot use: wrong shapes, non-finite values, bad step sizes."""
+
+
+def plant_thrust_coefficients(c0, c1, c2, c3, m, g, gain):
+    """The eq. A.4 coefficients the plant flies with the in-flight collective-to-thrust
+    gain `gain` (`Parameters.thrust_gain`): the thrust's deviation from the hover force
+    ``m g`` scaled, ``m g + gain (thrust(S) - m g)``, so the hover stick stays where eq. A.4
+    puts it and the slope about it is `gain` times the model's. Arguments broadcast."""
+    return (gain * c0 + (1.0 - gain) * (m * g), gain * c1, gain * c2, gain * c3)
 
 
 def _check(x: np.ndarray, u: np.ndarray) -> None:
@@ -78,8 +86,9 @@ def rhs(x, u, p: Parameters | None = None, collective: str = "F_z", t=0.0,
     Plant additions (`quadmodel.simulation.disturbances`): `force` ``(..., 3)`` an external
     force in the earth frame [N], rotated into the body (``bC_e F``), and the drag of
     ``p.drag_lin``, ``p.drag_quad`` on the rotor-plane air speed ``(v1, v2)``:
-    ``-(k_l + k_q sqrt(v1^2 + v2^2)) v_i`` [N] for ``i = 1, 2``. With neither (the default)
-    the expressions are exactly those above.
+    ``-(k_l + k_q sqrt(v1^2 + v2^2)) v_i`` [N] for ``i = 1, 2``; with a stick collective,
+    ``p.thrust_gain`` scales the thrust about hover (`plant_thrust_coefficients`). With
+    none of them (the default) the expressions are exactly those above.
     """
     p = p or Parameters()
     x = np.asarray(x, dtype=float)
@@ -108,7 +117,12 @@ def rhs(x, u, p: Parameters | None = None, collective: str = "F_z", t=0.0,
         rotor_z = u[..., 2] - p.m * p.g
     elif collective == "S_col":
         stick = u[..., 2] - forces.battery_offset(t, p) if battery else u[..., 2]
-        rotor_z = -forces.thrust(stick, p)
+        gain = getattr(p, "thrust_gain", 1.0)
+        if np.all(gain == 1.0):
+            rotor_z = -forces.thrust(stick, p)
+        else:                       # the same coefficients `kernel_parameters` packs
+            c0, c1, c2, c3 = plant_thrust_coefficients(p.c0, p.c1, p.c2, p.c3, p.m, p.g, gain)
+            rotor_z = -(((c3 * stick + c2) * stick + c1) * stick + c0)
     else:
         raise SimulationError(f"collective must be one of {COLLECTIVES}, got {collective!r}")
     # Gravity in the body frame is the third column of bC_e times m g (eq. 3.25).
@@ -197,6 +211,13 @@ def kernel_parameters(p, batch: tuple[int, ...] | int,
         except ValueError:
             raise SimulationError(f"parameter {name!r} of shape {value.shape} does not fit "
                                   f"the batch {shape}") from None
+    gain = np.asarray(getattr(p, "thrust_gain", 1.0), dtype=float)
+    if names == KERNEL_PARAMETERS and np.any(gain != 1.0):
+        # The compiled loop reads eq. A.4's coefficients: give it those the plant flies.
+        row = {n: i for i, n in enumerate(names)}
+        k = np.broadcast_to(gain, shape).reshape(B)
+        c = [row[n] for n in ("c0", "c1", "c2", "c3")]
+        P[c] = plant_thrust_coefficients(*P[c], P[row["m"]], P[row["g"]], k)
     return P
 
 

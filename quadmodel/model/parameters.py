@@ -300,6 +300,16 @@ class Parameters:
     drag_quad: float = _p(0.0, "N s^2/m^2", "assumption (issue 11): not printed",
                           Range(0.0, 5.0, "drag opposes the air speed (>= 0); at 5 N s^2/m^2 "
                                 "1 m/s costs 5 N, more than the vehicle's weight"))
+    # In-flight collective-to-thrust gain: the slope of thrust over S_col about hover, as a
+    # fraction of eq. A.4's. Eq. A.4 is a static bench fit (Table A.1, rotors on a scale at
+    # full battery); in flight the slope may differ (battery sag lowers the rotor speed per
+    # stick unit, inflow and the bench's ground effect change the thrust per rotor speed).
+    # 1 is the report's model; the plant additions of data/calibrated/ may fit another.
+    thrust_gain: float = _p(1.0, "-", "assumption (issue 18): not printed; eq. A.4 is a "
+                            "bench fit (Table A.1)",
+                            Range(0.1, 3.0, "a gain > 0 keeps the collective's sign; wide "
+                                  "on purpose (a tenth to three times the bench slope) so "
+                                  "that a fit to the flights, not the bound, decides"))
     # Vicon dropouts (ch. 8.1.3, Fig. 8.4: the orientation reads 0 for a moment). The report
     # shows two in Fig. 8.4 and gives no rate; 0 is off.
     dropout_rate: float = _p(0.0, "1/s", "ch. 8.1.3 / Fig. 8.4 (no rate printed)",
