@@ -240,6 +240,64 @@ def _speed(text: str) -> float:
     return value
 
 
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from quadmodel.simulation import twin
+
+    if args.workers and not args.recompute:
+        raise twin.TwinError("--workers flies the grid: it needs --recompute")
+    if args.recompute:
+        for path in (twin.GRID_FILE, twin.FOLDS_FILE):
+            files.check_output(path, "twin result", probe=True)
+        start = time.monotonic()
+        executor = None
+        if args.workers:
+            from quadmodel.simulation.landing_campaign import worker_pool
+            executor = worker_pool(args.workers)
+        try:
+            cells = twin.grid_cells(executor=executor, progress=not args.json)
+        except KeyboardInterrupt:
+            _stop(executor)
+            raise
+        finally:
+            if executor is not None:
+                executor.shutdown()
+        results = twin.folds(cells)
+        everything = next(r for r in results if r.fold == "all")
+        ablated = twin.ablation(twin.fold_plant(everything))
+        twin.write_results(cells, results, ablated, twin.GRID_FILE, twin.FOLDS_FILE)
+        if not args.json:
+            print(f"wrote {twin.GRID_FILE} and {twin.FOLDS_FILE} in "
+                  f"{time.monotonic() - start:.0f} s")
+    else:
+        results = twin.load_results(twin.FOLDS_FILE)
+        ablated = twin.load_ablation(twin.FOLDS_FILE)
+    if args.fold:
+        results = [r for r in results if r.fold == args.fold]
+    rows = ablated.astype(object).where(ablated.notna(), None).to_dict("records")
+    if args.json:
+        print(files.dumps_json({"folds": [
+            {"fold": r.fold, "fit": twin.fit_labels(r.fold),
+             "judged": r.judged, "within": r.within, "within_mean": r.within_mean,
+             "within_range": list(r.within_range), "reachable": r.reachable,
+             "plant": r.plant} for r in results], "ablation": rows}))
+        return 0
+    for r in results:
+        fit = ", ".join(twin.fit_labels(r.fold))
+        physics = ", ".join(f"{k} = {v:g}" for k, v in r.plant.items())
+        print(f"{r.fold}: fitted to {fit} ({r.fitted} cells); {r.within} of {r.judged} judged "
+              f"cells within tolerance (replicates {r.within_mean:.1f}, range "
+              f"{r.within_range[0]}-{r.within_range[1]}), {r.reachable} reachable; "
+              f"plant {physics}")
+    if not args.fold:
+        print("ablation of the all fold's plant (disturbances re-fitted to Table 14.1):")
+        for row in rows:
+            what = ("nothing removed" if row["removed"] == "none"
+                    else f"without {row['removed']} (= {row['value']:g})")
+            print(f"  {what}: Table 14.1 {row['14.1 within']}/12, held-out PID "
+                  f"{row['PID within']}/25, LQ {row['LQ within']}/25")
+    return 0
+
+
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from quadmodel.simulation import calibrate
 
@@ -372,6 +430,18 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output TOML (default data/calibrated/table_14_1_fit.toml, the "
                           "plant every study flies)")
     cal.set_defaults(func=_cmd_calibrate)
+
+    val = sub.add_parser("validate", help="the flight twin's folds: physics fitted to some "
+                         "ch. 14 cells, judged on the others (data/calibrated/twin_*.*)")
+    val.add_argument("--fold", choices=["pid-lq", "lq-pid", "tables", "all"],
+                     help="one fold only (default: every fold)")
+    val.add_argument("--json", action="store_true", help="print one strict JSON object")
+    val.add_argument("--recompute", action="store_true",
+                     help="fly the grid and the replicates again and rewrite the committed "
+                          "results (several minutes)")
+    val.add_argument("--workers", type=_whole("--workers", 1, 64, "2"),
+                     help="with --recompute: fly the grid's plants on N local processes")
+    val.set_defaults(func=_cmd_validate)
 
     idf = sub.add_parser("identify", help="fit eq. 4.1 per axis from a tidy CSV/Parquet log "
                          "(stick -> body rate) or a Betaflight .BBL/.BFL (rate command -> "

@@ -1,0 +1,334 @@
+"""The flight twin's physics judged on what its fit never saw: folds of the ch. 14 cells.
+
+The calibrated plant (`calibrate`) is fitted to Table 14.1 alone and meets few held-out
+cells (`validation`). The physics a hover cannot show (drag, the in-flight collective-to-
+thrust gain, latency) moves the steps, sines and tracking of Tables 14.2-14.4 and the ch.
+14.3 lags. This module searches that physics on a grid, with the Table 14.1 disturbances
+re-fitted for every candidate (one vehicle flew both controllers, so one plant explains
+both), and judges each candidate on declared folds:
+
+- ``pid-lq``: fitted to Table 14.1 and the PID's held-out cells, judged on the LQ's;
+- ``lq-pid``: the reverse;
+- ``tables``: fitted to Tables 14.1 and 14.2, judged on 14.3, 14.4 and the ch. 14.3 lags;
+- ``all``: fitted to everything, judged in-sample (an upper bound, not evidence).
+
+The loss of a plant on a set of cells is in tolerance units: ``sum min((error /
+tolerance)^2, CAP^2)``, the held-out tolerance of `published.flight_tolerance`, and 20 %
+for a Table 14.1 cell (the rule of the calibration's scorecard entries); a cell the plant
+cannot meet at all (a settling time that never settles) costs `CAP`^2, so that no single
+unreachable cell decides the fit.
+
+The disturbance refit (`refit_disturbances`) is the calibration's response-surface law,
+flown for the candidate: per axis ``sqrt(floor^2 + (sigma / SIGMA_UNIT)^2 (unit^2 -
+floor^2))`` from a hover without and one with the unit intensity (the correlation times
+and the delay of the candidate), sigma by least squares on the axis's 4 log residuals.
+Then the candidate's Table 14.1 cells are flown at the fitted sigma.
+
+A fold's result: the plant of least loss on its fit cells, how many judged cells it meets
+(on the grid's seeds, and over `REPLICATES` other seed sets: mean and range), and how many
+judged cells are reachable (met by at least one admissible grid plant: one that meets
+Table 14.1 within one cell of the grid's best). The fold's plant is admissible too.
+Deterministic: every flight is seeded.
+"""
+
+from __future__ import annotations
+
+import itertools
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.optimize import minimize_scalar
+
+from quadmodel.errors import QuadmodelError
+from quadmodel.model.parameters import Parameters
+from quadmodel.simulation import calibrate, validation
+
+__all__ = ["TwinError", "FOLDS", "CAP", "GRID", "REPLICATES", "TABLE_14_1_TOLERANCE",
+           "fit_labels", "fold_masks", "refit_disturbances", "plant_cells", "grid_point",
+           "grid_cells", "loss", "FoldResult", "fold_result", "folds", "ABLATION",
+           "ablation", "fold_plant", "GRID_FILE", "FOLDS_FILE", "write_results",
+           "load_results", "load_ablation"]
+
+#: fold -> (tables and controllers fitted, tables and controllers judged), as
+#: ``(table, controller)`` pairs; "*" is any controller.
+FOLDS = {
+    "pid-lq": ({("14.1", "*"), ("14.2", "PID"), ("14.4", "PID"), ("ch-14.3", "PID")},
+               {("14.3", "LQ"), ("14.4", "LQ"), ("ch-14.3", "LQ")}),
+    "lq-pid": ({("14.1", "*"), ("14.3", "LQ"), ("14.4", "LQ"), ("ch-14.3", "LQ")},
+               {("14.2", "PID"), ("14.4", "PID"), ("ch-14.3", "PID")}),
+    "tables": ({("14.1", "*"), ("14.2", "PID")},
+               {("14.3", "LQ"), ("14.4", "*"), ("ch-14.3", "*")}),
+    "all": ({("14.1", "*"), ("14.2", "PID"), ("14.3", "LQ"), ("14.4", "*"), ("ch-14.3", "*")},
+            {("14.2", "PID"), ("14.3", "LQ"), ("14.4", "*"), ("ch-14.3", "*")}),
+}
+#: A cell's loss saturates at CAP tolerances.
+CAP = 3.0
+#: Table 14.1 cells: within 20 % of the flown value (the calibration's rule).
+TABLE_14_1_TOLERANCE = 0.20
+#: The physics searched (field -> values); the rest of the plant is the calibrated one.
+GRID = {"drag_lin": (0.0, 0.2, 0.4, 0.8), "thrust_gain": (0.35, 0.45, 0.6, 0.8, 1.0),
+        "delay_samples": (0.0, 12.0), "motor_tau": (0.0, 0.04)}
+#: Seed sets of the replicate flights of a fold's plant (the grid flies validation.SEEDS).
+REPLICATES = ((4, 5, 6, 7), (8, 9, 10, 11), (12, 13, 14, 15))
+_KEYS = ["table", "controller", "axis", "direction", "metric"]
+
+
+class TwinError(QuadmodelError):
+    """A fold, grid or cell table the twin's search cannot use."""
+
+
+def fit_labels(fold: str) -> list[str]:
+    """The fitted set of `fold` as sorted labels: ``"14.1"``, ``"14.2 PID"``, ..."""
+    return sorted(f"{t} {c}" if c != "*" else t for t, c in FOLDS[fold][0])
+
+
+def fold_masks(cells: pd.DataFrame, fold: str) -> tuple[pd.Series, pd.Series]:
+    """Boolean masks (fitted, judged) of the rows of `cells` (columns table, controller)
+    for `fold` (a key of `FOLDS`)."""
+    if fold not in FOLDS:
+        raise TwinError(f"fold must be one of {list(FOLDS)}, got {fold!r}")
+
+    def member(pairs):
+        return pd.Series([(t, c) in pairs or (t, "*") in pairs
+                          for t, c in zip(cells["table"], cells["controller"])], cells.index)
+    fitted, judged = FOLDS[fold]
+    return member(fitted), member(judged)
+
+
+def _hover_means(p: Parameters, seeds) -> pd.Series:
+    flights = calibrate._fly(p, seeds)
+    return flights.groupby(["controller", "axis", "metric"])["value"].mean()
+
+
+def refit_disturbances(p: Parameters, seeds=calibrate.SEEDS) -> Parameters:
+    """`p` with its x, y, z disturbance intensities [N] re-fitted to Table 14.1 for its own
+    physics, correlation times and delay (the module docstring's law; two hovers)."""
+    flown = calibrate.targets().set_index(["controller", "axis", "metric"])["flown"]
+    sig = {f"dist_sigma_{a}": 0.0 for a in calibrate.AXES}
+    floor = _hover_means(p.replace(**sig), seeds)
+    unit = _hover_means(p.replace(**{k: calibrate.SIGMA_UNIT for k in sig}), seeds)
+    fitted = {}
+    for a in calibrate.AXES:
+        rows = [k for k in flown.index if k[1] == a]
+        f, u, y = (np.array([s[k] for k in rows]) for s in (floor, unit, flown))
+        gain = np.maximum(u ** 2 - f ** 2, 1e-12)
+
+        def cost(log_ratio):
+            model = np.sqrt(f ** 2 + np.exp(2 * log_ratio) * gain)
+            return float(np.sum(np.log(model / y) ** 2))
+        best = minimize_scalar(cost, bounds=(np.log(1e-3), np.log(50.0)), method="bounded",
+                               options={"xatol": 1e-4})
+        fitted[f"dist_sigma_{a}"] = float(calibrate.SIGMA_UNIT * np.exp(best.x))
+    return p.replace(**fitted)
+
+
+def plant_cells(p: Parameters, seeds=validation.SEEDS) -> pd.DataFrame:
+    """The 62 cells of plant `p` (Table 14.1 flown on the calibration's seeds, the 50
+    held-out cells of `validation.held_out` on `seeds`): keys (table, controller, axis,
+    direction, metric), simulated, flight, tolerance, error, within."""
+    t141 = calibrate.calibrated_cells(p).rename(columns={"flown": "flight"})
+    t141 = t141.assign(table="14.1", direction="",
+                       tolerance=TABLE_14_1_TOLERANCE * t141["flight"])
+    t141["error"] = (t141["simulated"] - t141["flight"]).abs()
+    t141["within"] = t141["error"] <= t141["tolerance"] + 1e-12
+    held = validation.held_out(p, seeds)
+    cols = _KEYS + ["simulated", "flight", "tolerance", "error", "within"]
+    return pd.concat([t141[cols], held[cols]], ignore_index=True)
+
+
+def loss(cells: pd.DataFrame) -> float:
+    """``sum min((error / tolerance)^2, CAP^2)`` over `cells` (module docstring)."""
+    e = (cells["error"] / cells["tolerance"]).to_numpy(dtype=float)
+    return float(np.sum(np.minimum(np.nan_to_num(np.abs(e), nan=np.inf), CAP) ** 2))
+
+
+def grid_point(base: Parameters, physics: dict, plant: int) -> pd.DataFrame:
+    """One grid plant: `base` with `physics`, its disturbances re-fitted
+    (`refit_disturbances`), and its 62 cells (`plant_cells`), with ``plant``, the physics
+    and the fitted intensities as columns."""
+    p = refit_disturbances(base.replace(**physics))
+    fitted = {k: getattr(p, k) for k in ("dist_sigma_x", "dist_sigma_y", "dist_sigma_z")}
+    return plant_cells(p).assign(plant=plant, **physics, **fitted)
+
+
+def grid_cells(base: Parameters | None = None, grid: dict | None = None, *,
+               executor=None, progress: bool = True) -> pd.DataFrame:
+    """`grid_point` of every plant of `grid` (default `GRID`; fields of `base`, default
+    the calibrated plant), on `executor` when given (a ``concurrent.futures`` executor;
+    every flight is seeded, so the table is the same either way), one row per (plant,
+    cell), ``plant`` numbering the grid points in `itertools.product` order."""
+    base = calibrate.load_calibrated() if base is None else base
+    grid = GRID if grid is None else grid
+    bad = [k for k in grid if k not in Parameters.__dataclass_fields__]
+    if bad:
+        raise TwinError(f"grid names no parameter(s) {bad}; see Parameters")
+    points = [dict(zip(grid, map(float, values)))
+              for values in itertools.product(*grid.values())]
+    start = time.perf_counter()
+    if executor is None:
+        pending = (grid_point(base, physics, i) for i, physics in enumerate(points))
+    else:
+        pending = (f.result() for f in [executor.submit(grid_point, base, physics, i)
+                                        for i, physics in enumerate(points)])
+    frames = []
+    for i, frame in enumerate(pending):
+        frames.append(frame)
+        if progress:
+            print(f"twin: plant {i + 1}/{len(points)} {points[i]} "
+                  f"({time.perf_counter() - start:.0f} s)", file=sys.stderr, flush=True)
+    return pd.concat(frames, ignore_index=True)
+
+
+@dataclass(frozen=True)
+class FoldResult:
+    """One fold: its `plant` (the grid's fields and fitted intensities), the number of
+    `fitted` and `judged` cells, judged cells `within` tolerance on the grid's seeds and
+    over the replicate seed sets (`within_mean`, `within_range`), and how many judged cells
+    are `reachable`."""
+
+    fold: str
+    plant: dict
+    fitted: int
+    judged: int
+    within: int
+    within_mean: float
+    within_range: tuple[int, int]
+    reachable: int
+    loss: float
+
+
+def _plant_of(row: pd.Series, base: Parameters, names) -> Parameters:
+    return base.replace(**{k: float(row[k]) for k in names})
+
+
+def fold_result(cells: pd.DataFrame, fold: str, base: Parameters | None = None,
+                replicates=None) -> FoldResult:
+    """`FoldResult` of `fold` on the grid `cells` (of `grid_cells`): the admissible plant
+    of least `loss` on the fit cells, flown again on each seed set of `replicates`
+    (default `REPLICATES`)."""
+    base = calibrate.load_calibrated() if base is None else base
+    replicates = REPLICATES if replicates is None else replicates
+    one = cells[cells["plant"] == cells["plant"].iloc[0]]
+    fit_mask, judged_mask = fold_masks(one, fold)
+    fit_keys = set(map(tuple, one.loc[fit_mask, _KEYS].to_numpy()))
+    judged_keys = set(map(tuple, one.loc[judged_mask, _KEYS].to_numpy()))
+    key = pd.Series(list(map(tuple, cells[_KEYS].to_numpy())), cells.index)
+    # Admissible: a plant that meets Table 14.1 within one cell of the grid's best. The
+    # fold's plant is the admissible plant of least loss; a judged cell is reachable when
+    # some admissible plant meets it.
+    t141 = cells[cells["table"] == "14.1"].groupby("plant")["within"].sum()
+    admissible = t141[t141 >= t141.max() - 1].index
+    fit_rows = cells[key.isin(fit_keys) & cells["plant"].isin(admissible)]
+    losses = fit_rows.groupby("plant").apply(loss, include_groups=False)
+    best = int(losses.idxmin())
+    names = [c for c in cells.columns if c in Parameters.__dataclass_fields__]
+    row = cells[cells["plant"] == best].iloc[0]
+    p = _plant_of(row, base, names)
+    judged = key.isin(judged_keys)
+    within = int(cells[(cells["plant"] == best) & judged]["within"].sum())
+    reach = cells[judged & cells["plant"].isin(admissible)].groupby(_KEYS)["within"].any()
+    counts = [int(validation.held_out(p, seeds).set_index(_KEYS).loc[list(judged_keys),
+                                                                     "within"].sum())
+              for seeds in replicates]
+    return FoldResult(fold, {k: float(row[k]) for k in names}, len(fit_keys),
+                      len(judged_keys), within, float(np.mean(counts)),
+                      (min(counts), max(counts)), int(reach.sum()), float(losses[best]))
+
+
+def folds(cells: pd.DataFrame, base: Parameters | None = None) -> list[FoldResult]:
+    """`fold_result` of every fold of `FOLDS`."""
+    return [fold_result(cells, f, base) for f in FOLDS]
+
+
+#: The effects the ablation removes from the fitted plant, each to its value in the
+#: report's model (``Parameters()``).
+ABLATION = ("drag_lin", "thrust_gain", "delay_samples", "motor_tau")
+
+
+def ablation(p: Parameters, effects=ABLATION) -> pd.DataFrame:
+    """Each effect of `effects` that `p` has, removed from it (set to its ``Parameters()``
+    value, the disturbances re-fitted to Table 14.1, `refit_disturbances`), and `p`: one
+    row per plant (``removed``: the field, "none" for `p`; ``value``: its value in `p`),
+    with the Table 14.1 cells within 20 % (of 12) and the held-out cells within tolerance
+    per controller (of 25)."""
+    defaults = Parameters()
+    rows = []
+    present = [e for e in effects if getattr(p, e) != getattr(defaults, e)]
+    for name in ("none", *present):
+        q = p if name == "none" else refit_disturbances(
+            p.replace(**{name: getattr(defaults, name)}))
+        cells = plant_cells(q)
+        held = cells[cells["table"] != "14.1"].groupby("controller")["within"].sum()
+        rows.append({"removed": name,
+                     "value": float("nan") if name == "none" else float(getattr(p, name)),
+                     "14.1 within": int(cells.loc[cells["table"] == "14.1", "within"].sum()),
+                     **{f"{c} within": int(held.get(c, 0)) for c in ("PID", "LQ")}})
+    return pd.DataFrame(rows)
+
+
+def fold_plant(result: FoldResult, base: Parameters | None = None) -> Parameters:
+    """The plant of a fold's result: `base` (default the calibrated plant) with its fields."""
+    base = calibrate.load_calibrated() if base is None else base
+    return base.replace(**result.plant)
+
+
+#: The committed search (computed output of `python -m quadmodel validate --recompute`).
+GRID_FILE = calibrate.CALIBRATED.parent / "twin_grid.csv.gz"
+FOLDS_FILE = calibrate.CALIBRATED.parent / "twin_folds.json"
+
+
+def write_results(cells: pd.DataFrame, results: list[FoldResult],
+                  ablated: pd.DataFrame | None = None, grid_file=GRID_FILE,
+                  folds_file=FOLDS_FILE) -> None:
+    """Write the grid's cells (CSV, gzip), the fold results and the `ablation` of the
+    ``all`` fold's plant (JSON) atomically."""
+    # NaN is not JSON: the ablation's "none" row has no removed value.
+    import gzip
+    from dataclasses import asdict
+
+    from quadmodel import files
+
+    files.write_bytes(grid_file, gzip.compress(cells.to_csv(index=False, float_format="%.6g")
+                                               .encode(), mtime=0))
+    doc = {"note": "COMPUTED OUTPUT - do not edit; python -m quadmodel validate --recompute "
+                   "(quadmodel/simulation/twin.py)",
+           "grid": {k: list(v) for k, v in GRID.items()}, "replicates": list(REPLICATES),
+           "folds": [asdict(r) for r in results],
+           "ablation": [] if ablated is None else [
+               {k: (None if isinstance(v, float) and np.isnan(v) else v)
+                for k, v in row.items()} for row in ablated.to_dict("records")]}
+    files.write_text(folds_file, files.dumps_json(doc) + "\n")
+
+
+def _document(folds_file) -> dict:
+    import json
+
+    try:
+        return json.loads(Path(folds_file).read_text())
+    except (OSError, ValueError) as exc:
+        raise TwinError(f"{folds_file}: cannot read the fold results ({exc}); regenerate "
+                        "them with python -m quadmodel validate --recompute") from None
+
+
+def load_ablation(folds_file=FOLDS_FILE) -> pd.DataFrame:
+    """The committed `ablation` of the ``all`` fold's plant (`write_results`)."""
+    rows = _document(folds_file).get("ablation")
+    if not rows:
+        raise TwinError(f"{folds_file}: no ablation; regenerate it with python -m quadmodel "
+                        "validate --recompute")
+    return pd.DataFrame(rows).astype({"value": float})
+
+
+def load_results(folds_file=FOLDS_FILE) -> list[FoldResult]:
+    """The committed fold results (`write_results`)."""
+    doc = _document(folds_file)
+    try:
+        return [FoldResult(**{**r, "within_range": tuple(r["within_range"])})
+                for r in doc["folds"]]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise TwinError(f"{folds_file}: cannot read the fold results ({exc}); regenerate "
+                        "them with python -m quadmodel validate --recompute") from None

@@ -1,0 +1,181 @@
+"""The flight twin's folds (quadmodel.simulation.twin) and `validate`.
+
+The fold logic is tested on synthetic grids (plants whose cells are made, not flown), so
+that what picks a plant and what counts as met or reachable is checked exactly; the
+disturbance refit and the committed results are checked on the real simulator.
+"""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from quadmodel import published
+from quadmodel.model.parameters import Parameters
+from quadmodel.simulation import calibrate, twin
+
+KEYS = ["table", "controller", "axis", "direction", "metric"]
+
+
+def _keys() -> pd.DataFrame:
+    rows = pd.DataFrame(published.flight_values())
+    rows["direction"] = rows["direction"].fillna("")
+    return rows[KEYS + ["value"]].rename(columns={"value": "flight"})
+
+
+def _plant(i: int, scale: dict, **fields) -> pd.DataFrame:
+    """A synthetic grid plant: every cell off by ``scale[(table, controller)]`` tolerances
+    (0 when not named)."""
+    cells = _keys()
+    cells["tolerance"] = 0.1 * cells["flight"].abs() + 0.01
+    off = np.array([scale.get((t, c), 0.0) for t, c in zip(cells["table"],
+                                                            cells["controller"])])
+    cells["simulated"] = cells["flight"] + off * cells["tolerance"]
+    cells["error"] = (cells["simulated"] - cells["flight"]).abs()
+    cells["within"] = cells["error"] <= cells["tolerance"]
+    return cells.assign(plant=i, drag_lin=float(i), **fields)
+
+
+def test_the_folds_fit_and_judge_the_cells_the_issue_declares():
+    cells = _keys()
+    assert len(cells) == 62
+    counts = {f: tuple(int(m.sum()) for m in twin.fold_masks(cells, f)) for f in twin.FOLDS}
+    # 12 Table 14.1 cells, 25 held-out per controller, 18 of Table 14.2 (PID), 14.3 (LQ).
+    assert counts == {"pid-lq": (37, 25), "lq-pid": (37, 25), "tables": (30, 32),
+                      "all": (62, 50)}
+    for f in ("pid-lq", "lq-pid", "tables"):
+        fitted, judged = twin.fold_masks(cells, f)
+        assert not (fitted & judged).any(), f"fold {f} judges a cell it fits"
+    fitted, judged = twin.fold_masks(cells, "pid-lq")
+    assert set(cells.loc[judged, "controller"]) == {"LQ"}
+    assert set(cells.loc[fitted & (cells["table"] != "14.1"), "controller"]) == {"PID"}
+
+
+def test_an_unknown_fold_is_refused_naming_the_folds():
+    with pytest.raises(twin.TwinError, match="pid-lq"):
+        twin.fold_masks(_keys(), "pid")
+
+
+def test_the_loss_saturates_at_the_cap_and_charges_a_cell_that_never_settles_the_cap():
+    cells = pd.DataFrame({"error": [0.0, 1.0, 2.0, 100.0, np.inf, np.nan],
+                          "tolerance": [1.0] * 6})
+    assert twin.loss(cells) == pytest.approx(0 + 1 + 4 + 3 * twin.CAP ** 2)
+
+
+def test_a_fold_picks_the_plant_its_fit_cells_prefer_and_judges_the_other_cells(monkeypatch):
+    # Plant 0 meets the PID cells and misses the LQ ones, plant 1 the reverse; both meet
+    # Table 14.1. Plant 2 meets every held-out cell but no Table 14.1 cell.
+    pid = {("14.2", "PID"): 0.5, ("14.4", "PID"): 0.5, ("ch-14.3", "PID"): 0.5}
+    lq = {("14.3", "LQ"): 0.5, ("14.4", "LQ"): 0.5, ("ch-14.3", "LQ"): 0.5}
+    miss = lambda d: {k: 2.0 for k in d}                                     # noqa: E731
+    grid = pd.concat([_plant(0, {**pid, **miss(lq)}), _plant(1, {**lq, **miss(pid)}),
+                      _plant(2, {("14.1", "PID"): 5.0, ("14.1", "LQ"): 5.0})],
+                     ignore_index=True)
+    flown = []
+
+    def held_out(p, seeds):
+        flown.append((p.drag_lin, tuple(seeds)))
+        return grid[grid["plant"] == int(p.drag_lin)]
+    monkeypatch.setattr(twin.validation, "held_out", held_out)
+    base = calibrate.printed_design_parameters(Parameters())
+    r = twin.fold_result(grid, "pid-lq", base, replicates=((1, 2), (3, 4), (5, 6)))
+    assert r.plant == {"drag_lin": 0.0}
+    assert (r.fitted, r.judged, r.within) == (37, 25, 0)
+    assert r.within_mean == 0 and r.within_range == (0, 0)
+    assert flown == [(0.0, (1, 2)), (0.0, (3, 4)), (0.0, (5, 6))]
+    # Reachable: plant 1 meets every LQ cell and Table 14.1; plant 2's hits do not count.
+    assert r.reachable == 25
+    r = twin.fold_result(grid, "lq-pid", base, replicates=((1, 2),))
+    assert (r.plant, r.within, r.reachable) == ({"drag_lin": 1.0}, 0, 25)
+    # Fitted to everything, the loss prefers neither of the two: plant 0 comes first.
+    r = twin.fold_result(grid, "all", base, replicates=((1, 2),))
+    assert (r.plant, r.judged, r.within) == ({"drag_lin": 0.0}, 50, 25)
+
+
+def test_a_grid_of_no_parameter_is_refused():
+    with pytest.raises(twin.TwinError, match="wind"):
+        twin.grid_cells(Parameters(), {"wind": (0.0,)}, progress=False)
+
+
+def test_damaged_fold_results_are_refused_with_the_command_that_regenerates_them(tmp_path):
+    bad = tmp_path / "folds.json"
+    bad.write_text('{"folds": [{"fold": "all"}]}')
+    with pytest.raises(twin.TwinError, match="validate --recompute"):
+        twin.load_results(bad)
+
+
+def test_the_results_round_trip_through_the_files(tmp_path):
+    r = twin.FoldResult("tables", {"drag_lin": 0.4}, 30, 32, 9, 8.5, (7, 10), 20, 12.5)
+    grid = _plant(0, {})
+    twin.write_results(grid, [r], grid_file=tmp_path / "g.csv.gz",
+                       folds_file=tmp_path / "f.json")
+    assert twin.load_results(tmp_path / "f.json") == [r]
+    back = pd.read_csv(tmp_path / "g.csv.gz", keep_default_na=False)
+    assert len(back) == 62 and back["within"].sum() == grid["within"].sum()
+
+
+@pytest.mark.slow
+def test_the_refit_recovers_the_calibrated_intensities_on_the_calibrated_physics():
+    # Same physics, taus and delay as the committed fit, same law: the refit lands near
+    # the committed intensities (the committed fit also refines taus, so not exactly).
+    p = calibrate.load_calibrated()
+    q = twin.refit_disturbances(p.replace(dist_sigma_x=1.0, dist_sigma_y=1.0,
+                                          dist_sigma_z=1.0))
+    for a in calibrate.AXES:
+        assert getattr(q, f"dist_sigma_{a}") == pytest.approx(
+            getattr(p, f"dist_sigma_{a}"), rel=0.15), a
+
+
+def test_validate_prints_every_committed_fold_and_its_json_matches(run_cli):
+    results = {r.fold: r for r in twin.load_results()}
+    assert list(results) == list(twin.FOLDS)
+    text = run_cli("validate")
+    assert text.returncode == 0
+    lines = text.stdout.splitlines()
+    assert [line.split(":")[0] for line in lines[:len(twin.FOLDS)]] == list(twin.FOLDS)
+    ablated = twin.load_ablation()
+    assert list(ablated["removed"])[0] == "none"
+    assert lines[len(twin.FOLDS)].startswith("ablation")
+    assert len(lines) == len(twin.FOLDS) + 1 + len(ablated)
+    doc = json.loads(run_cli("validate", "--json").stdout)
+    assert [f["fold"] for f in doc["folds"]] == list(twin.FOLDS)
+    for f in doc["folds"]:
+        r = results[f["fold"]]
+        assert (f["judged"], f["within"], f["reachable"]) == (r.judged, r.within,
+                                                              r.reachable)
+        assert f["within_range"] == list(r.within_range)
+        assert r.within_range[0] <= r.within_mean <= r.within_range[1]
+        assert r.within <= r.reachable <= r.judged
+        assert f"{r.within} of {r.judged} judged" in text.stdout
+    everything = results["all"]
+    assert ablated.iloc[0][["PID within", "LQ within"]].sum() == everything.within
+    assert doc["ablation"][0]["removed"] == "none" and doc["ablation"][0]["value"] is None
+    one = json.loads(run_cli("validate", "--fold", "lq-pid", "--json").stdout)
+    assert [f["fold"] for f in one["folds"]] == ["lq-pid"]
+    assert "14.3 LQ" in one["folds"][0]["fit"] and "14.1" in one["folds"][0]["fit"]
+
+
+def test_validate_recompute_writes_what_validate_then_reads(run_cli, monkeypatch, tmp_path):
+    # The wiring of --recompute with the flying replaced by a synthetic grid.
+    grid = pd.concat([_plant(0, {}), _plant(1, {("14.2", "PID"): 2.0})], ignore_index=True)
+    monkeypatch.setattr(twin, "GRID_FILE", tmp_path / "grid.csv.gz")
+    monkeypatch.setattr(twin, "FOLDS_FILE", tmp_path / "folds.json")
+    monkeypatch.setattr(twin, "grid_cells", lambda **kw: grid)
+    monkeypatch.setattr(twin.validation, "held_out",
+                        lambda p, seeds: grid[grid["plant"] == int(p.drag_lin)])
+    ablation = pd.DataFrame([{"removed": "none", "value": float("nan"), "14.1 within": 12,
+                              "PID within": 25, "LQ within": 25}])
+    monkeypatch.setattr(twin, "ablation", lambda p: ablation)
+    done = run_cli("validate", "--recompute")
+    assert done.returncode == 0, done.stderr
+    assert "wrote" in done.stdout and (tmp_path / "grid.csv.gz").is_file()
+    doc = json.loads(run_cli("validate", "--json").stdout)
+    assert [f["within"] for f in doc["folds"]] == [25, 25, 32, 50]
+    assert doc["folds"][0]["plant"] == {"drag_lin": 0.0}
+    assert doc["ablation"][0]["PID within"] == 25
+
+
+def test_validate_workers_without_recompute_is_refused(run_cli):
+    done = run_cli("validate", "--workers", "2")
+    assert done.returncode != 0 and "--recompute" in done.stderr
