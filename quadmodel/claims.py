@@ -32,10 +32,13 @@ __all__ = ["Computed", "match_sets", "rounding_envelope", "SYNTHETIC", "ON_UNIT_
 
 @dataclass(frozen=True)
 class Computed:
-    """A computed value and the tolerance that rounding of printed inputs adds to it."""
+    """A computed value and the tolerance that rounding of printed inputs adds to it;
+    `inconsistent`: why no plant can reach the printed value (a computed demonstration,
+    `quadmodel.simulation.inconsistency`), "" when none holds."""
 
     value: float | list[float]
     input_tolerance: float | list[float] = 0.0
+    inconsistent: str = ""
 
 
 # --- helpers ------------------------------------------------------------------------------
@@ -490,7 +493,10 @@ def _held_out_cells(p: Parameters) -> pd.DataFrame:
 
 def _held_out_entry(key: tuple) -> Callable[[Parameters], Computed]:
     def compute(p: Parameters) -> Computed:
-        return Computed(float(_held_out_cells(p).loc[key, "simulated"]))
+        from quadmodel.simulation import calibrate, inconsistency
+
+        reason = inconsistency.unreachable(key, calibrate.load_calibrated(base=p))
+        return Computed(float(_held_out_cells(p).loc[key, "simulated"]), inconsistent=reason)
     return compute
 
 

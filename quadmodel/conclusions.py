@@ -8,6 +8,7 @@ from quadmodel.published import EVIDENCE, VERDICTS
 from quadmodel.scorecard import Row, by_chapter, chapter_of, headline, short_value, summary
 
 __all__ = ["ADDED_CHAPTERS", "counts_markdown", "reproduces_markdown", "deviates_markdown",
+           "inconsistent_markdown",
            "not_evidence_markdown", "adds_markdown"]
 
 #: Chapters whose entries are the workbook's own results (ch. 15's landing attempt flown,
@@ -75,6 +76,19 @@ def deviates_markdown(rows: list[Row]) -> str:
                       if any(r.evidence == k for r in bad))
     return (f"{_n(len(bad), 'entry')} deviate ({kinds}). The table's notes say why; entries "
             f"sharing an explanation are listed together:\n\n" + "\n".join(items) + "\n")
+
+
+def inconsistent_markdown(rows: list[Row]) -> str:
+    """The entries a computed demonstration shows no plant can reach (verdict
+    ``inconsistent``), each with its demonstration, grouped by chapter source."""
+    bad = [r for r in rows if r.verdict == "inconsistent"]
+    if not bad:
+        return "No printed value is shown to be out of every plant's reach."
+    items = "\n".join(f"- **{r.source}**, {r.quantity}: printed {short_value(r.published)}; "
+                      f"{r.inconsistency}" for r in bad)
+    return (f"{_n(len(bad), 'entry')} cannot be reached by any plant flown with the printed "
+            f"gains: each contradicts other printed numbers, shown by a computation "
+            f"(quadmodel.simulation.inconsistency), not declared:\n\n{items}\n")
 
 
 def not_evidence_markdown(rows: list[Row]) -> str:

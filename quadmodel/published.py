@@ -32,7 +32,7 @@ PUBLISHED = DATA / "published.toml"
 #: The flight values of ch. 14 (Tables 14.1-14.4, the ch. 14.3 phase lags), one row each.
 FLIGHT_TABLES = DATA / "flight_tables.csv"
 #: Verdicts of `quadmodel.scorecard` (the rules are in its docstring and the table's header).
-VERDICTS = ("match", "uninformative", "deviates", "not computed")
+VERDICTS = ("match", "uninformative", "deviates", "inconsistent", "not computed")
 #: What a verdict proves: computed from inputs not fitted to the entry; fitted to it (or to
 #: a number that determines it); from the project's synthetic logs; the report's own
 #: arithmetic re-checked; the project's own simulated result against its own goal (no

@@ -16,7 +16,11 @@ computed side); otherwise ``uninformative`` when any element's total tolerance e
 almost any model "match"; otherwise ``match``. A printed 0 has no magnitude: there the
 entry's ``scale`` (the size of what the claim is about, e.g. the 1-m step) is used, and a
 zero without a ``scale`` is informative only at a total tolerance of 0 (an exact count).
-``not computed`` when the package has no function for the entry.
+``inconsistent`` instead of ``deviates`` when a computed demonstration shows that no plant
+can reach the printed value with the printed gains (`claims.Computed.inconsistent`, from
+`quadmodel.simulation.inconsistency`; the row's ``inconsistency`` says why); a value that
+reproduces is never called inconsistent. ``not computed`` when the package has no function
+for the entry.
 
 **Evidence kinds** (``evidence`` in the table): ``independent`` (computed from inputs that
 were not fitted to the entry), ``calibrated`` (the number, or one that determines it, was
@@ -83,6 +87,7 @@ class Row:
     expected: str
     note: str
     max_error: float | None
+    inconsistency: str = ""
 
 
 def _verdict(err: np.ndarray, total: np.ndarray, magnitude: np.ndarray) -> str:
@@ -129,8 +134,12 @@ def evaluate(entry: dict, p: Parameters, result: Computed | None = None) -> Row:
             err = np.abs(pub - com)
         verdict = _verdict(err, tol + extra, magnitude)
         max_error = float(np.max(err))
+    reason = getattr(result, "inconsistent", "")
+    if verdict == "deviates" and reason:
+        verdict = "inconsistent"
     return Row(**base, computed=result.value, input_tolerance=result.input_tolerance,
-               verdict=verdict, max_error=max_error)
+               verdict=verdict, max_error=max_error,
+               inconsistency=reason if verdict == "inconsistent" else "")
 
 
 def flight_comparison(p: Parameters | None = None, executor=None, **campaign):
@@ -247,6 +256,8 @@ def _block(r: Row, expected: bool = False) -> list[str]:
     lines.append(f"    tolerance  {_tolerance_text(r)}" + ("  WIDENED" if r.widened else ""))
     if r.widened:
         lines.append(f"    widened    {r.tolerance_basis}")
+    if r.inconsistency:
+        lines.append(f"    why        {r.inconsistency}")
     if r.note:
         lines.append(f"    note       {r.note}")
     return lines
@@ -338,7 +349,7 @@ def short_quantity(text: str, width: int = 36) -> str:
 
 #: The compact table's short verdicts and evidence kinds (`compact_legend` explains them).
 ABBREVIATIONS = {"match": "match", "uninformative": "uninf.", "deviates": "dev.",
-                 "not computed": "n.c.", "independent": "indep.", "calibrated": "calib.",
+                 "inconsistent": "incons.", "not computed": "n.c.", "independent": "indep.", "calibrated": "calib.",
                  "synthetic": "synth.", "arithmetic": "arith.", "goal": "goal"}
 
 
@@ -433,6 +444,8 @@ def to_markdown(rows: list[Row], notes: bool = True) -> str:
         items = [f"published: {_md(_fmt(r.published))}", f"computed: {_md(_fmt(r.computed))}",
                  f"tolerance: {_md(_tolerance_text(r))}"
                  + (f"; *widened*: {once(r.tolerance_basis, r)}" if r.widened else "")]
+        if r.inconsistency:
+            items.append(f"inconsistent: {_md(r.inconsistency)}")
         if notes and r.note:
             items.append(f"note: {once(r.note, r)}")
         unit = f"unit {_md(r.unit)}" if r.unit.strip() not in ("", "-") else "no unit"

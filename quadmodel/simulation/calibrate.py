@@ -97,7 +97,7 @@ from quadmodel.simulation.scenarios import CONTROLLERS, make_controllers, run_ba
 
 __all__ = ["CALIBRATED", "AXES", "FITTED", "SIGMA_UNIT", "TAU_GRID", "DELAY_GRID", "SEEDS",
            "SEED", "CHI2_95", "H_LOG", "XTOL", "MAX_STEP", "MAX_ITER",
-           "CalibrationError", "Fit", "targets", "hover_statistics", "run_ids",
+           "CalibrationError", "Fit", "targets", "hover_errors", "hover_statistics", "run_ids",
            "response_surface", "fit_surface", "refine", "profile", "fit", "write",
            "load_fit", "load_calibrated", "calibrated_cells", "printed_design_parameters"]
 
@@ -146,26 +146,34 @@ def targets() -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def hover_statistics(plants: list[Parameters], run_ids: list[int], controllers: list[str],
-                     *, seed: int = SEED, base: Parameters | None = None) -> pd.DataFrame:
+def hover_errors(plants: list[Parameters], run_ids: list[int], controllers: list[str],
+                 *, seed: int = SEED, base: Parameters | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Fly Test 1 (450 s hover at (0, 0, -1), battery from full, ch. 1.3 Vicon noise, every
     5th sample recorded) once per ``(plant, run index, controller)`` in one batch, with the
     controllers designed for `base` (default: the first plant without its additions,
-    `printed_design_parameters`). One row per run and axis:
-    ``run``, ``controller``, ``axis``, ``mean_abs``, ``max_abs`` of the true position error
-    [m] (as `campaign.table_14_1`)."""
+    `printed_design_parameters`): the recorded times [s] ``(n,)`` and the true position
+    errors ``r - p`` [m] ``(runs, n, 3)`` (x, y, z)."""
     base = base or printed_design_parameters(plants[0])
     test = flight_tests()[1]
     plist = [q.replace(vicon_variance=FLIGHT_VICON_VARIANCE) for q in plants]
     jobs = [(c, test.reference, int(r)) for c, r in zip(controllers, run_ids)]
     res = run_batch(jobs, test.duration, make_controllers(base), params=plist, seed=seed,
                     record_every=5)
+    return res.t, np.stack([res.r[b][:, :3] - res.x[b][:, :3] for b in range(len(jobs))])
+
+
+def hover_statistics(plants: list[Parameters], run_ids: list[int], controllers: list[str],
+                     *, seed: int = SEED, base: Parameters | None = None) -> pd.DataFrame:
+    """The `hover_errors` flights' statistics, one row per run and axis: ``run``,
+    ``controller``, ``axis``, ``mean_abs``, ``max_abs`` of the true position error [m] (as
+    `campaign.table_14_1`)."""
+    t, errors = hover_errors(plants, run_ids, controllers, seed=seed, base=base)
     rows = []
-    for b, (c, _, r) in enumerate(jobs):
-        err = res.r[b][:, :3] - res.x[b][:, :3]
+    for err, c, r in zip(errors, controllers, run_ids):
         for j, a in enumerate(AXES):
-            s = metrics.error_stats(res.t, err[:, j])
-            rows.append(dict(run=r, controller=c, axis=a, mean_abs=s.mean_abs,
+            s = metrics.error_stats(t, err[:, j])
+            rows.append(dict(run=int(r), controller=c, axis=a, mean_abs=s.mean_abs,
                              max_abs=s.max_abs))
     return pd.DataFrame(rows)
 
