@@ -7,7 +7,7 @@
 #   make test-fast the tests not marked slow: a developer's loop, under 90 s
 #   make data      regenerate the synthetic flight logs in data/synthetic/ (seeded)
 #   make bench     run benchmarks/bench_*.py, one summary line each (logs in build/bench/)
-#   make calibrate refit the plant additions on Table 14.1 -> data/calibrated/ (seeded)
+#   make calibrate refit the plant additions on Table 14.1 and the twin -> data/calibrated/
 #   make landing-results  notebook 16.5's landing Monte Carlo -> data/landing/ (seeded)
 #   make lab       JupyterLab on notebooks/ with the project's kernel (+ kernel, nbstripout)
 #   make kernel    register the 'Python (quadmodel)' kernel for any Jupyter or VS Code
@@ -118,10 +118,13 @@ report: venv sysdeps
 data: venv
 	$(PY) -m quadmodel.identification.synthetic data/synthetic
 
-# Computed output, committed: the plant additions fitted to Table 14.1 (deterministic, ~1 min).
+# Computed output, committed: the plant additions fitted to Table 14.1, then the flight twin's
+# grid and folds on them (deterministic; the twin ~9 min on 2 cores).
+CAL_WORKERS ?= $(shell nproc 2>/dev/null || echo 2)
 .PHONY: calibrate
 calibrate: venv
 	$(PY) -m quadmodel calibrate data/calibrated/table_14_1_fit.toml
+	$(PY) -m quadmodel validate --recompute --workers $(CAL_WORKERS)
 
 # Computed output, committed: notebook 16.5's landing Monte Carlo, 8 x 1000 runs of seed 0
 # and 8 x 300 near-ground turbulence runs (deterministic, ~5 min on 2 cores);

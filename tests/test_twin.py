@@ -179,3 +179,22 @@ def test_validate_recompute_writes_what_validate_then_reads(run_cli, monkeypatch
 def test_validate_workers_without_recompute_is_refused(run_cli):
     done = run_cli("validate", "--workers", "2")
     assert done.returncode != 0 and "--recompute" in done.stderr
+
+
+def test_the_readme_states_the_committed_fold_results():
+    import re
+    from pathlib import Path
+
+    readme = " ".join((Path(__file__).resolve().parent.parent / "README.md").read_text()
+                      .split())
+    r = {x.fold: x for x in twin.load_results()}
+    for fold, what in (("pid-lq", "the 25 LQ cells"), ("lq-pid", "the 25 PID cells"),
+                       ("tables", "the other 32")):
+        f = r[fold]
+        said = (f"{f.within} of {what} ({'replicates ' if fold == 'pid-lq' else ''}"
+                f"{f.within_range[0]}-{f.within_range[1]}; {f.reachable} reachable)")
+        assert said in readme, said
+    assert f"{r['all'].within} of {r['all'].judged} in-sample" in readme
+    shares = [round(100 * r[f].within_mean / r[f].reachable) for f in ("lq-pid", "pid-lq")]
+    assert re.search(rf"LQ flights \({shares[0]} %\) but not from the PID flights "
+                     rf"\({shares[1]} %\)", readme)
