@@ -55,7 +55,6 @@ from quadmodel.model.parameters import VICON_PRECISION_VARIANCE, Parameters, fin
 from quadmodel.simulation.platform import (YAW_FROM_TEST8, Z_REF, PlatformPath,
                                            TrackingReference, random_path,
                                            tracking_reference)
-from quadmodel.simulation.campaign import FLIGHT_VICON_VARIANCE
 from quadmodel.simulation.scenarios import make_controllers, tracking_errors
 from quadmodel.simulation.simulate import MixedBatch, simulate
 
@@ -392,13 +391,14 @@ def fly_prediction(methods: dict, seeds: Sequence[int] = (0, 1, 2), *,
     eq. 12.1 at its best lambda (`eq_12_1_positions`) or a Kalman predictor
     (`kalman_positions`). All runs are one `simulate` call from hover at (0, 0, -1) with
     Test 8's settings (`campaign.run_campaign`'s: Vicon noise of the vehicle
-    `vicon_variance`, default `campaign.FLIGHT_VICON_VARIANCE`, battery, yaw tracked from `yaw_from`).
+    `vicon_variance`, default ch. 1.3's `parameters.VICON_PRECISION_VARIANCE`, battery,
+    yaw tracked from `yaw_from`).
     Returns `scenarios.tracking_errors` after `transient` [s] with ``controller``,
     ``method`` and ``lead`` columns, one row per (controller, method, seed)."""
     if not methods:
         raise EstimatorError("methods must name at least one reference")
     p = params or Parameters()
-    p = p.replace(vicon_variance=FLIGHT_VICON_VARIANCE if vicon_variance is None
+    p = p.replace(vicon_variance=VICON_PRECISION_VARIANCE if vicon_variance is None
                   else vicon_variance)
     factories = make_controllers(p, design)
     paths = _paths_for(seeds, duration, p.T, None)
