@@ -246,7 +246,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     if args.workers and not args.recompute:
         raise twin.TwinError("--workers flies the grid: it needs --recompute")
     if args.recompute:
-        for path in (twin.GRID_FILE, twin.FOLDS_FILE):
+        for path in (twin.GRID_FILE, twin.FOLDS_FILE, twin.ENSEMBLE_FILE):
             files.check_output(path, "twin result", probe=True)
         start = time.monotonic()
         executor = None
@@ -255,18 +255,24 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             executor = worker_pool(args.workers)
         try:
             cells = twin.grid_cells(executor=executor, progress=not args.json)
+            results = twin.folds(cells)
+            everything = twin.fold_plant(next(r for r in results if r.fold == "all"))
+            ablated = twin.ablation(everything)
+            twin.write_results(cells, results, ablated, twin.GRID_FILE, twin.FOLDS_FILE)
+            candidates = twin.ensemble_candidates()
+            drawn = twin.grid_cells(points=candidates, executor=executor,
+                                    progress=not args.json)
+            noise = twin.loss_noise(everything)
+            twin.write_ensemble(twin.select_ensemble(drawn, noise), noise, len(candidates),
+                                twin.ENSEMBLE_FILE)
         except KeyboardInterrupt:
             _stop(executor)
             raise
         finally:
             if executor is not None:
                 executor.shutdown()
-        results = twin.folds(cells)
-        everything = next(r for r in results if r.fold == "all")
-        ablated = twin.ablation(twin.fold_plant(everything))
-        twin.write_results(cells, results, ablated, twin.GRID_FILE, twin.FOLDS_FILE)
         if not args.json:
-            print(f"wrote {twin.GRID_FILE} and {twin.FOLDS_FILE} in "
+            print(f"wrote {twin.GRID_FILE}, {twin.FOLDS_FILE} and {twin.ENSEMBLE_FILE} in "
                   f"{time.monotonic() - start:.0f} s")
     else:
         results = twin.load_results(twin.FOLDS_FILE)
@@ -274,12 +280,18 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     if args.fold:
         results = [r for r in results if r.fold == args.fold]
     rows = ablated.astype(object).where(ablated.notna(), None).to_dict("records")
+    members = twin.load_ensemble_table(twin.ENSEMBLE_FILE)
+    fields = [k for k in (*twin.ENSEMBLE_BOX, "dist_sigma_x", "dist_sigma_y", "dist_sigma_z")
+              if k in members.columns]
+    spread = {k: [float(members[k].min()), float(members[k].median()),
+                  float(members[k].max())] for k in fields}
     if args.json:
         print(files.dumps_json({"folds": [
             {"fold": r.fold, "fit": twin.fit_labels(r.fold),
              "judged": r.judged, "within": r.within, "within_mean": r.within_mean,
              "within_range": list(r.within_range), "reachable": r.reachable,
-             "plant": r.plant} for r in results], "ablation": rows}))
+             "plant": r.plant} for r in results], "ablation": rows,
+            "ensemble": {"plants": len(members), "spread": spread}}))
         return 0
     for r in results:
         fit = ", ".join(twin.fit_labels(r.fold))
@@ -289,6 +301,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
               f"{r.within_range[0]}-{r.within_range[1]}), {r.reachable} reachable; "
               f"plant {physics}")
     if not args.fold:
+        print(f"ensemble: {len(members)} plants the flights cannot tell apart "
+              "(min / median / max): " + "; ".join(
+                  f"{k} {lo:.3g} / {mid:.3g} / {hi:.3g}" for k, (lo, mid, hi) in spread.items()))
         print("ablation of the all fold's plant (disturbances re-fitted to Table 14.1):")
         for row in rows:
             what = ("nothing removed" if row["removed"] == "none"

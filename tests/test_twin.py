@@ -136,8 +136,9 @@ def test_validate_prints_every_committed_fold_and_its_json_matches(run_cli):
     assert [line.split(":")[0] for line in lines[:len(twin.FOLDS)]] == list(twin.FOLDS)
     ablated = twin.load_ablation()
     assert list(ablated["removed"])[0] == "none"
-    assert lines[len(twin.FOLDS)].startswith("ablation")
-    assert len(lines) == len(twin.FOLDS) + 1 + len(ablated)
+    assert lines[len(twin.FOLDS)].startswith(f"ensemble: {len(twin.load_ensemble())} plants")
+    assert lines[len(twin.FOLDS) + 1].startswith("ablation")
+    assert len(lines) == len(twin.FOLDS) + 2 + len(ablated)
     doc = json.loads(run_cli("validate", "--json").stdout)
     assert [f["fold"] for f in doc["folds"]] == list(twin.FOLDS)
     for f in doc["folds"]:
@@ -151,6 +152,10 @@ def test_validate_prints_every_committed_fold_and_its_json_matches(run_cli):
     everything = results["all"]
     assert ablated.iloc[0][["PID within", "LQ within"]].sum() == everything.within
     assert doc["ablation"][0]["removed"] == "none" and doc["ablation"][0]["value"] is None
+    members = twin.load_ensemble_table()
+    assert doc["ensemble"]["plants"] == len(members)
+    lo, mid, hi = doc["ensemble"]["spread"]["drag_lin"]
+    assert lo == members["drag_lin"].min() <= mid <= hi == members["drag_lin"].max()
     one = json.loads(run_cli("validate", "--fold", "lq-pid", "--json").stdout)
     assert [f["fold"] for f in one["folds"]] == ["lq-pid"]
     assert "14.3 LQ" in one["folds"][0]["fit"] and "14.1" in one["folds"][0]["fit"]
@@ -167,6 +172,8 @@ def test_validate_recompute_writes_what_validate_then_reads(run_cli, monkeypatch
     ablation = pd.DataFrame([{"removed": "none", "value": float("nan"), "14.1 within": 12,
                               "PID within": 25, "LQ within": 25}])
     monkeypatch.setattr(twin, "ablation", lambda p: ablation)
+    monkeypatch.setattr(twin, "ENSEMBLE_FILE", tmp_path / "ensemble.csv")
+    monkeypatch.setattr(twin, "loss_noise", lambda p: 1.0)
     done = run_cli("validate", "--recompute")
     assert done.returncode == 0, done.stderr
     assert "wrote" in done.stdout and (tmp_path / "grid.csv.gz").is_file()
@@ -174,6 +181,9 @@ def test_validate_recompute_writes_what_validate_then_reads(run_cli, monkeypatch
     assert [f["within"] for f in doc["folds"]] == [25, 25, 32, 50]
     assert doc["folds"][0]["plant"] == {"drag_lin": 0.0}
     assert doc["ablation"][0]["PID within"] == 25
+    # Plant 1 misses 18 cells by 2 tolerances (loss 72): beyond 2 x the noise of 1.
+    assert doc["ensemble"]["plants"] == 1
+    assert twin.load_ensemble_table(tmp_path / "ensemble.csv")["plant"].tolist() == [0]
 
 
 def test_validate_workers_without_recompute_is_refused(run_cli):
@@ -198,3 +208,51 @@ def test_the_readme_states_the_committed_fold_results():
     shares = [round(100 * r[f].within_mean / r[f].reachable) for f in ("lq-pid", "pid-lq")]
     assert re.search(rf"LQ flights \({shares[0]} %\) but not from the PID flights "
                      rf"\({shares[1]} %\)", readme)
+
+
+def test_the_ensemble_candidates_cover_the_box_with_whole_sample_delays():
+    a = twin.ensemble_candidates(64, seed=3)
+    assert a == twin.ensemble_candidates(64, seed=3) != twin.ensemble_candidates(64, seed=4)
+    table = pd.DataFrame(a)
+    for k, (lo, hi) in twin.ENSEMBLE_BOX.items():
+        assert table[k].between(lo, hi).all(), k
+        # A space-filling draw: every quarter of each range holds a candidate.
+        assert pd.cut(table[k], np.linspace(lo, hi, 5), include_lowest=True).nunique() == 4
+    assert (table["delay_samples"] == table["delay_samples"].round()).all()
+
+
+def test_the_ensemble_keeps_the_admissible_plants_within_k_noise_of_the_best():
+    # Plant 0 is exact; 1 misses 2 cells by 1 tolerance (loss 2); 2 misses 2 cells by 2
+    # (loss 8); 3 is exact on the held-out cells but misses Table 14.1.
+    grid = pd.concat([_plant(0, {}), _plant(1, {("14.2", "PID"): 0.0}),
+                      _plant(2, {}), _plant(3, {("14.1", "PID"): 5.0, ("14.1", "LQ"): 5.0})],
+                     ignore_index=True)
+    for plant, off in ((1, 1.0), (2, 2.0)):
+        rows = grid.index[(grid["plant"] == plant) & (grid["table"] == "14.3")][:2]
+        grid.loc[rows, "error"] = off * grid.loc[rows, "tolerance"]
+        grid.loc[rows, "within"] = off <= 1.0
+    kept = twin.select_ensemble(grid, noise=1.5, k=2.0)             # threshold 3
+    assert kept["plant"].tolist() == [0, 1]
+    assert kept["delta"].tolist() == pytest.approx([0.0, 2.0])
+    assert kept["LQ_within"].tolist() == [25, 25]
+    assert twin.select_ensemble(grid, noise=5.0)["plant"].tolist() == [0, 1, 2]
+    with pytest.raises(twin.TwinError, match="noise"):
+        twin.select_ensemble(grid, noise=0.0)
+
+
+def test_the_committed_ensemble_is_a_set_of_admissible_plants_in_the_box():
+    members = twin.load_ensemble_table()
+    plants = twin.load_ensemble()
+    assert len(plants) == len(members) >= 2
+    for k, (lo, hi) in twin.ENSEMBLE_BOX.items():
+        assert members[k].between(lo, hi).all(), k
+        assert [getattr(q, k) for q in plants] == pytest.approx(members[k].tolist(), rel=1e-5)
+    assert (members["t141_within"] >= 11).all()
+    assert members["delta"].is_monotonic_increasing and members["delta"].iloc[0] == 0
+
+
+def test_a_damaged_ensemble_is_refused_with_the_command_that_regenerates_it(tmp_path):
+    bad = tmp_path / "ensemble.csv"
+    bad.write_text("# header\nloss,delta\n1,0\n")
+    with pytest.raises(twin.TwinError, match="validate --recompute"):
+        twin.load_ensemble(bad)

@@ -28,6 +28,14 @@ A fold's result: the plant of least loss on its fit cells, how many judged cells
 (on the grid's seeds, and over `REPLICATES` other seed sets: mean and range), and how many
 judged cells are reachable (met by at least one admissible grid plant: one that meets
 Table 14.1 within one cell of the grid's best). The fold's plant is admissible too.
+
+The ensemble (`select_ensemble`) is the set of plants the flights cannot tell apart, drawn
+by rejection as in approximate Bayesian computation with a uniform prior on `ENSEMBLE_BOX`:
+`ENSEMBLE_CANDIDATES` candidates of a scrambled Sobol sequence, each with its disturbances
+re-fitted, kept when admissible and when their loss on all 62 cells is within `ENSEMBLE_K`
+standard deviations of the best one's (`loss_noise`: the loss's spread over seed sets).
+Rejection needs no likelihood, which capped tolerances read off plots do not give; the
+threshold is the loss's own seed noise, the resolution of four seeded flights.
 Deterministic: every flight is seeded.
 """
 
@@ -51,7 +59,10 @@ __all__ = ["TwinError", "FOLDS", "CAP", "GRID", "REPLICATES", "TABLE_14_1_TOLERA
            "fit_labels", "fold_masks", "refit_disturbances", "plant_cells", "grid_point",
            "grid_cells", "loss", "FoldResult", "fold_result", "folds", "ABLATION",
            "ablation", "fold_plant", "GRID_FILE", "FOLDS_FILE", "write_results",
-           "load_results", "load_ablation"]
+           "load_results", "load_ablation", "ENSEMBLE_BOX", "ENSEMBLE_CANDIDATES",
+           "ENSEMBLE_SEED", "ENSEMBLE_K", "ensemble_candidates", "loss_noise",
+           "select_ensemble", "ENSEMBLE_FILE", "write_ensemble", "load_ensemble_table",
+           "load_ensemble"]
 
 #: fold -> (tables and controllers fitted, tables and controllers judged), as
 #: ``(table, controller)`` pairs; "*" is any controller.
@@ -156,18 +167,21 @@ def grid_point(base: Parameters, physics: dict, plant: int) -> pd.DataFrame:
 
 
 def grid_cells(base: Parameters | None = None, grid: dict | None = None, *,
-               executor=None, progress: bool = True) -> pd.DataFrame:
+               points: list[dict] | None = None, executor=None, progress: bool = True
+               ) -> pd.DataFrame:
     """`grid_point` of every plant of `grid` (default `GRID`; fields of `base`, default
-    the calibrated plant), on `executor` when given (a ``concurrent.futures`` executor;
-    every flight is seeded, so the table is the same either way), one row per (plant,
-    cell), ``plant`` numbering the grid points in `itertools.product` order."""
+    the calibrated plant), or of the explicit `points` (dicts of fields) when given, on
+    `executor` when given (a ``concurrent.futures`` executor; every flight is seeded, so
+    the table is the same either way), one row per (plant, cell), ``plant`` numbering the
+    points (the grid's in `itertools.product` order)."""
     base = calibrate.load_calibrated() if base is None else base
     grid = GRID if grid is None else grid
-    bad = [k for k in grid if k not in Parameters.__dataclass_fields__]
+    if points is None:
+        points = [dict(zip(grid, map(float, values)))
+                  for values in itertools.product(*grid.values())]
+    bad = sorted({k for q in points for k in q} - set(Parameters.__dataclass_fields__))
     if bad:
         raise TwinError(f"grid names no parameter(s) {bad}; see Parameters")
-    points = [dict(zip(grid, map(float, values)))
-              for values in itertools.product(*grid.values())]
     start = time.perf_counter()
     if executor is None:
         pending = (grid_point(base, physics, i) for i, physics in enumerate(points))
@@ -276,9 +290,113 @@ def fold_plant(result: FoldResult, base: Parameters | None = None) -> Parameters
     return base.replace(**result.plant)
 
 
+# --- the ensemble: the plants the flights cannot tell apart ---------------------------------
+#: The box the ensemble is drawn from (field -> (low, high)): around the ``all`` fold's
+#: plant, wide enough that its edges are rejected (drag 0.2 and 0.8 N s/m are, on the grid).
+ENSEMBLE_BOX = {"drag_lin": (0.25, 0.6), "thrust_gain": (0.2, 0.7),
+                "delay_samples": (0.0, 12.0), "motor_tau": (0.0, 0.06)}
+#: Candidates drawn (a scrambled Sobol sequence, a power of 2: even cover of the box) and
+#: its seed.
+ENSEMBLE_CANDIDATES = 128
+ENSEMBLE_SEED = 18
+#: A candidate is kept when its loss on every cell is within this many standard deviations
+#: of the loss's seed-to-seed noise (`loss_noise`) of the best plant's.
+ENSEMBLE_K = 2.0
+
+
+def ensemble_candidates(n: int = ENSEMBLE_CANDIDATES, seed: int = ENSEMBLE_SEED,
+                        box: dict | None = None) -> list[dict]:
+    """`n` candidate plants' physics drawn from `box` (default `ENSEMBLE_BOX`) by a
+    scrambled Sobol sequence of `seed`; the delay rounded to whole samples (the simulator
+    delays by whole samples)."""
+    from scipy.stats import qmc
+
+    box = ENSEMBLE_BOX if box is None else box
+    unit = qmc.Sobol(len(box), scramble=True, seed=seed).random(n)
+    lo, hi = (np.array([b[i] for b in box.values()]) for i in (0, 1))
+    values = qmc.scale(unit, lo, hi)
+    out = []
+    for row in values:
+        q = dict(zip(box, map(float, row)))
+        if "delay_samples" in q:
+            q["delay_samples"] = float(round(q["delay_samples"]))
+        out.append(q)
+    return out
+
+
+def loss_noise(p: Parameters, seed_sets=None) -> float:
+    """The seed-to-seed standard deviation of plant `p`'s `loss` on all 62 cells: the
+    held-out cells flown on `validation.SEEDS` and each set of `REPLICATES` (default)."""
+    seed_sets = [validation.SEEDS, *REPLICATES] if seed_sets is None else seed_sets
+    losses = [loss(plant_cells(p, seeds=s)) for s in seed_sets]
+    return float(np.std(losses, ddof=1))
+
+
+def select_ensemble(cells: pd.DataFrame, noise: float, k: float = ENSEMBLE_K
+                    ) -> pd.DataFrame:
+    """The plants of `cells` (of `grid_cells`) that meet Table 14.1 within one cell of the
+    best and whose `loss` on every cell is within ``k * noise`` of the least: one row per
+    plant with its fields, ``loss``, ``delta`` (over the least), ``t141_within`` and the
+    held-out cells ``PID_within``, ``LQ_within``, sorted by loss."""
+    if not (np.isfinite(noise) and noise > 0):
+        raise TwinError(f"the loss noise must be a positive number, got {noise!r}")
+    t141 = cells[cells["table"] == "14.1"].groupby("plant")["within"].sum()
+    admissible = t141[t141 >= t141.max() - 1].index
+    ok = cells[cells["plant"].isin(admissible)]
+    losses = ok.groupby("plant").apply(loss, include_groups=False)
+    names = [c for c in cells.columns if c in Parameters.__dataclass_fields__]
+    fields = cells.groupby("plant")[names].first()
+    held = (cells[cells["table"] != "14.1"].groupby(["plant", "controller"])["within"].sum()
+            .unstack("controller"))
+    table = fields.loc[losses.index].assign(
+        loss=losses, delta=losses - losses.min(), t141_within=t141.loc[losses.index],
+        PID_within=held.loc[losses.index, "PID"], LQ_within=held.loc[losses.index, "LQ"])
+    keep = table[table["delta"] <= k * noise].sort_values("loss")
+    return keep.reset_index()
+
+
 #: The committed search (computed output of `python -m quadmodel validate --recompute`).
 GRID_FILE = calibrate.CALIBRATED.parent / "twin_grid.csv.gz"
 FOLDS_FILE = calibrate.CALIBRATED.parent / "twin_folds.json"
+ENSEMBLE_FILE = calibrate.CALIBRATED.parent / "twin_ensemble.csv"
+
+
+def write_ensemble(members: pd.DataFrame, noise: float, candidates: int,
+                   path=ENSEMBLE_FILE) -> None:
+    """Write the ensemble (`select_ensemble`) as CSV under a header saying how it was drawn."""
+    from quadmodel import files
+
+    header = (f"# COMPUTED OUTPUT - do not edit; python -m quadmodel validate --recompute "
+              f"(quadmodel/simulation/twin.py)\n"
+              f"# The flight twin's ensemble: {len(members)} of {candidates} candidates "
+              f"(scrambled Sobol, seed {ENSEMBLE_SEED}) from the box {ENSEMBLE_BOX}, each with "
+              f"the Table 14.1 disturbances re-fitted, kept when Table 14.1 is met within one "
+              f"cell of the best and the loss on all 62 cells is within {ENSEMBLE_K:g} x "
+              f"{noise:.4g} (its seed-to-seed standard deviation) of the least.\n")
+    files.write_text(path, header + members.to_csv(index=False, float_format="%.6g"))
+
+
+def load_ensemble_table(path=ENSEMBLE_FILE) -> pd.DataFrame:
+    """The committed ensemble, one row per plant (`write_ensemble`)."""
+    try:
+        table = pd.read_csv(path, comment="#")
+    except (OSError, ValueError) as exc:
+        raise TwinError(f"{path}: cannot read the ensemble ({exc}); regenerate it with "
+                        "python -m quadmodel validate --recompute") from None
+    names = [c for c in table.columns if c in Parameters.__dataclass_fields__]
+    if table.empty or not names:
+        raise TwinError(f"{path}: no plants; regenerate it with python -m quadmodel "
+                        "validate --recompute")
+    return table
+
+
+def load_ensemble(path=ENSEMBLE_FILE, base: Parameters | None = None) -> list[Parameters]:
+    """The ensemble's plants: `base` (default the calibrated plant) with each row's fields."""
+    base = calibrate.load_calibrated() if base is None else base
+    table = load_ensemble_table(path)
+    names = [c for c in table.columns if c in Parameters.__dataclass_fields__]
+    return [base.replace(**{k: float(row[k]) for k in names})
+            for _, row in table.iterrows()]
 
 
 def write_results(cells: pd.DataFrame, results: list[FoldResult],
