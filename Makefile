@@ -131,7 +131,7 @@ calibrate: venv
 # tests/test_landing_results.py re-flies slices of both.
 landing-results: venv
 	$(PY) -c 'import multiprocessing as mp, concurrent.futures as cf; \
-	from quadmodel.simulation import landing_results as LR; \
+	from quadmodel.studies import landing_results as LR; \
 	pool = cf.ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")); \
 	version = "$(shell git rev-parse --short HEAD)"; \
 	LR.write_campaigns("data/landing/campaigns.csv", 1000, 0, version=version, executor=pool); \

@@ -14,7 +14,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 from quadmodel.control import lq
-from quadmodel.simulation import campaign
+from quadmodel.studies import campaign
 from quadmodel.model.parameters import Parameters
 
 

@@ -1,4 +1,4 @@
-"""Wall time of the landing Monte Carlo of ch. 16 (`quadmodel.simulation.landing_campaign`):
+"""Wall time of the landing Monte Carlo of ch. 16 (`quadmodel.studies.landing_campaign`):
 1,000 seeded landings at 0.3 m/s (`run_landings`, chunks of `CHUNK` runs) here, then the
 same on a dask ``LocalCluster`` of two workers, once with worker processes
 (``processes=True``, one thread each) and once with two worker threads in this process
@@ -27,7 +27,7 @@ import time
 import pandas as pd
 
 from quadmodel.model import threads
-from quadmodel.simulation import landing_campaign as lc
+from quadmodel.studies import landing_campaign as lc
 
 
 def _warm() -> None:

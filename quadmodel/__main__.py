@@ -226,7 +226,7 @@ def _whole(name: str, lo: int, hi: int, example: str):
 
 
 def _speed(text: str) -> float:
-    from quadmodel.simulation.landing_campaign import AREA, MAX_SPEED, MIN_SPEED
+    from quadmodel.studies.landing_campaign import AREA, MAX_SPEED, MIN_SPEED
 
     try:
         value = float(text)
@@ -241,7 +241,7 @@ def _speed(text: str) -> float:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from quadmodel.simulation import twin
+    from quadmodel.studies import twin
 
     if args.workers and not args.recompute:
         raise twin.TwinError("--workers flies the grid: it needs --recompute")
@@ -251,7 +251,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         start = time.monotonic()
         executor = None
         if args.workers:
-            from quadmodel.simulation.landing_campaign import worker_pool
+            from quadmodel.studies.landing_campaign import worker_pool
             executor = worker_pool(args.workers)
         try:
             cells = twin.grid_cells(executor=executor, progress=not args.json)
@@ -314,7 +314,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from quadmodel.simulation import calibrate
+    from quadmodel.studies import calibrate
 
     out = files.check_output(calibrate.CALIBRATED if args.out is None else args.out,
                              "calibration file", probe=True)   # before the minute of fitting
@@ -329,8 +329,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_land(args: argparse.Namespace) -> int:
-    from quadmodel.simulation import landing_campaign as lc
-    from quadmodel.simulation.calibrate import load_calibrated
+    from quadmodel.studies import landing_campaign as lc
+    from quadmodel.studies.calibrate import load_calibrated
 
     if args.one and (args.workers or args.scheduler):
         raise lc.LandingCampaignError("--one flies a single landing here; drop --workers "
@@ -388,7 +388,7 @@ def _executor(args: argparse.Namespace):
     if args.scheduler:
         from dask.distributed import Client
 
-        from quadmodel.simulation.landing_campaign import LandingCampaignError
+        from quadmodel.studies.landing_campaign import LandingCampaignError
         try:
             return Client(args.scheduler, timeout=10)
         except (OSError, ValueError, TypeError) as exc:
@@ -396,7 +396,7 @@ def _executor(args: argparse.Namespace):
                                        f"scheduler ({exc}); start one or drop --scheduler"
                                        ) from None
     if args.workers:
-        from quadmodel.simulation.landing_campaign import worker_pool
+        from quadmodel.studies.landing_campaign import worker_pool
         return worker_pool(args.workers)
     return None
 

@@ -34,7 +34,7 @@ __all__ = ["Computed", "match_sets", "rounding_envelope", "SYNTHETIC", "ON_UNIT_
 class Computed:
     """A computed value and the tolerance that rounding of printed inputs adds to it;
     `inconsistent`: why no plant can reach the printed value (a computed demonstration,
-    `quadmodel.simulation.inconsistency`), "" when none holds."""
+    `quadmodel.studies.inconsistency`), "" when none holds."""
 
     value: float | list[float]
     input_tolerance: float | list[float] = 0.0
@@ -456,9 +456,9 @@ def _phase_lag(p: Parameters) -> Computed:
                      for a in ("x", "y", "z")])
 
 
-# --- ch. 14: the calibrated plant (quadmodel.simulation.calibrate) against the flights -------
+# --- ch. 14: the calibrated plant (quadmodel.studies.calibrate) against the flights -------
 # Table 14.1 entries are the calibration's own cells (evidence "calibrated"); Tables 14.2-14.4
-# and the ch. 14.3 lags are held out (quadmodel.simulation.validation; "independent"). The
+# and the ch. 14.3 lags are held out (quadmodel.studies.validation; "independent"). The
 # plant is `p` with the additions of data/calibrated/table_14_1_fit.toml.
 
 def flight_entry_id(table: str, controller: str, axis: str, metric: str,
@@ -471,7 +471,7 @@ def flight_entry_id(table: str, controller: str, axis: str, metric: str,
 
 @lru_cache(maxsize=4)
 def _hover_cells(p: Parameters) -> pd.DataFrame:
-    from quadmodel.simulation import calibrate
+    from quadmodel.studies import calibrate
 
     return calibrate.calibrated_cells(calibrate.load_calibrated(base=p))
 
@@ -485,7 +485,7 @@ def _hover_entry(controller: str, axis: str, metric: str) -> Callable[[Parameter
 
 @lru_cache(maxsize=4)
 def _held_out_cells(p: Parameters) -> pd.DataFrame:
-    from quadmodel.simulation import calibrate, validation
+    from quadmodel.studies import calibrate, validation
 
     return validation.held_out(calibrate.load_calibrated(base=p)).set_index(
         ["table", "controller", "axis", "direction", "metric"])
@@ -493,7 +493,7 @@ def _held_out_cells(p: Parameters) -> pd.DataFrame:
 
 def _held_out_entry(key: tuple) -> Callable[[Parameters], Computed]:
     def compute(p: Parameters) -> Computed:
-        from quadmodel.simulation import calibrate, inconsistency
+        from quadmodel.studies import calibrate, inconsistency
 
         reason = inconsistency.unreachable(key, calibrate.load_calibrated(base=p))
         return Computed(float(_held_out_cells(p).loc[key, "simulated"]), inconsistent=reason)
@@ -519,8 +519,8 @@ def _ch15_landings(p: Parameters) -> Computed:
     (`landing_campaign.LandingSetup(supervised=False)`) on the calibrated plant; the input
     tolerance is each rate's distance to its Wilson 95 % lower bound (the Monte Carlo's
     own uncertainty)."""
-    from quadmodel.simulation import landing_campaign
-    from quadmodel.simulation.calibrate import load_calibrated
+    from quadmodel.studies import landing_campaign
+    from quadmodel.studies.calibrate import load_calibrated
 
     rates, spread = [], []
     for controller in ("LQ", "PID"):
@@ -551,9 +551,9 @@ def _ch16_rates(p: Parameters) -> dict | None:
     """`landing.SuccessRate` of each `LANDING_GOALS` key: read from `LANDING_RESULTS` at the
     default plant, else flown (1000 runs, seed 0) on `p` calibrated; None for a plant whose
     mass spread cannot fly (a broken results file raises, it is not "not computed")."""
-    from quadmodel.simulation import landing_campaign as lc
-    from quadmodel.simulation.calibrate import load_calibrated
-    from quadmodel.simulation.landing_results import campaign_runs
+    from quadmodel.studies import landing_campaign as lc
+    from quadmodel.studies.calibrate import load_calibrated
+    from quadmodel.studies.landing_results import campaign_runs
 
     keys = {"0.3": lc.LandingSetup(speed=0.3), "0.5": lc.LandingSetup(speed=0.5),
             "take-off": lc.LandingSetup(speed=0.3, task="take-off")}

@@ -88,7 +88,7 @@ def inconsistent_markdown(rows: list[Row]) -> str:
                       f"{r.inconsistency}" for r in bad)
     return (f"{_n(len(bad), 'entry')} cannot be reached by any plant flown with the printed "
             f"gains: each contradicts other printed numbers, shown by a computation "
-            f"(quadmodel.simulation.inconsistency), not declared:\n\n{items}\n")
+            f"(quadmodel.studies.inconsistency), not declared:\n\n{items}\n")
 
 
 def not_evidence_markdown(rows: list[Row]) -> str:

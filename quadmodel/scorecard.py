@@ -18,7 +18,7 @@ entry's ``scale`` (the size of what the claim is about, e.g. the 1-m step) is us
 zero without a ``scale`` is informative only at a total tolerance of 0 (an exact count).
 ``inconsistent`` instead of ``deviates`` when a computed demonstration shows that no plant
 can reach the printed value with the printed gains (`claims.Computed.inconsistent`, from
-`quadmodel.simulation.inconsistency`; the row's ``inconsistency`` says why); a value that
+`quadmodel.studies.inconsistency`; the row's ``inconsistency`` says why); a value that
 reproduces is never called inconsistent. ``not computed`` when the package has no function
 for the entry.
 
@@ -150,7 +150,7 @@ def flight_comparison(p: Parameters | None = None, executor=None, **campaign):
     translational damping the flights had (notebook 14). Takes about a minute."""
     import pandas as pd
 
-    from quadmodel.simulation import campaign as appendix_a4
+    from quadmodel.studies import campaign as appendix_a4
 
     if p is not None and p != Parameters():
         design_check.check(p)

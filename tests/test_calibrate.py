@@ -1,5 +1,5 @@
-"""The calibration of the plant additions on Table 14.1 (quadmodel.simulation.calibrate) and
-the held-out flight entries of the scorecard (quadmodel.simulation.validation)."""
+"""The calibration of the plant additions on Table 14.1 (quadmodel.studies.calibrate) and
+the held-out flight entries of the scorecard (quadmodel.studies.validation)."""
 
 import math
 
@@ -9,7 +9,7 @@ import pytest
 from quadmodel import published
 from quadmodel.claims import COMPUTE, flight_entry_id
 from quadmodel.errors import QuadmodelError
-from quadmodel.simulation import calibrate
+from quadmodel.studies import calibrate
 from quadmodel.simulation.scenarios import CONTROLLERS
 
 TRUTH = dict(sigma=(0.03, 0.045, 0.05), tau=(1.0, 1.0, 0.5), delay=6)

@@ -1,4 +1,4 @@
-"""The simulated flight-test campaign (quadmodel.simulation.campaign): the references of
+"""The simulated flight-test campaign (quadmodel.studies.campaign): the references of
 Appendix A.4, the tables' bookkeeping on hand-made runs, the flight values file, the yaw
 dead zone, the Monte Carlo plants and the campaign on an executor."""
 
@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from quadmodel.simulation import campaign
-from quadmodel.simulation.campaign import Campaign, StickDeadZone
+from quadmodel.studies import campaign
+from quadmodel.studies.campaign import Campaign, StickDeadZone
 from quadmodel.simulation.scenarios import FlightRun, ScenarioError
 
 

@@ -1,4 +1,4 @@
-"""Printed flight cells shown out of every plant's reach (quadmodel.simulation.inconsistency)
+"""Printed flight cells shown out of every plant's reach (quadmodel.studies.inconsistency)
 and the scorecard's `inconsistent` verdict."""
 
 import numpy as np
@@ -9,7 +9,7 @@ from scipy import signal
 from quadmodel import conclusions, published, scorecard
 from quadmodel.claims import Computed
 from quadmodel.model.parameters import Parameters
-from quadmodel.simulation import inconsistency as inc
+from quadmodel.studies import inconsistency as inc
 
 Z_OVERSHOOT = ("14.2", "PID", "z", "positive", "overshoot")
 LQ_X_SETTLING = ("14.3", "LQ", "x", "positive", "settling_time")     # flown 6 s: needs 9 s
@@ -65,7 +65,7 @@ def test_the_settling_demonstration_compares_the_longest_stretch_with_what_the_c
 
 @pytest.mark.slow
 def test_the_calibrated_plant_hovers_as_table_14_1_and_rarely_inside_the_band():
-    from quadmodel.simulation import calibrate
+    from quadmodel.studies import calibrate
 
     band = inc.settling_band(calibrate.load_calibrated())
     assert list(band["band"]) == [0.02, 0.02, 0.01] * 2

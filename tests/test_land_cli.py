@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from quadmodel.simulation import calibrate
-from quadmodel.simulation import landing_campaign as lc
+from quadmodel.studies import calibrate
+from quadmodel.studies import landing_campaign as lc
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -132,9 +132,9 @@ def test_calibrate_is_a_command_with_help_and_checks_its_path_first(run_cli, mon
 
 @pytest.mark.slow
 def test_the_old_module_entry_point_points_to_the_command():
-    """``python -m quadmodel.simulation.calibrate --help`` used to start the fit and would
+    """``python -m quadmodel.studies.calibrate --help`` used to start the fit and would
     have written a file named --help; now it says where the command is, and does nothing."""
-    done = subprocess.run([sys.executable, "-m", "quadmodel.simulation.calibrate", "--help"],
+    done = subprocess.run([sys.executable, "-m", "quadmodel.studies.calibrate", "--help"],
                           cwd=REPO, capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr == ("error: the calibration is a command now: python -m quadmodel "

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from quadmodel.simulation import landing
-from quadmodel.simulation import landing_campaign as lc
+from quadmodel.studies import landing_campaign as lc
 
 SETUP = lc.LandingSetup(speed=0.3)
 RUNS = range(50)

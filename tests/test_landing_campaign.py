@@ -1,4 +1,4 @@
-"""The landing Monte Carlo of ch. 16 (`quadmodel.simulation.landing_campaign`)."""
+"""The landing Monte Carlo of ch. 16 (`quadmodel.studies.landing_campaign`)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from quadmodel.__main__ import main
 from quadmodel.model import ground_effect
 from quadmodel.model.parameters import Parameters
 from quadmodel.simulation import landing
-from quadmodel.simulation import landing_campaign as lc
+from quadmodel.studies import landing_campaign as lc
 from quadmodel.simulation.surface import Surface
 
 SHORT = lc.LandingSetup(duration=4.0)

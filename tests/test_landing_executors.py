@@ -12,7 +12,7 @@ import pytest
 
 from quadmodel.__main__ import main
 from quadmodel.simulation import landing
-from quadmodel.simulation import landing_campaign as lc
+from quadmodel.studies import landing_campaign as lc
 
 SHORT = lc.LandingSetup(duration=4.0)
 #: Nothing listens on port 1: the connection is refused until the Client's timeout.

@@ -9,9 +9,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from quadmodel.simulation import landing_campaign as LC
-from quadmodel.simulation import landing_results as LR
-from quadmodel.simulation.calibrate import load_calibrated
+from quadmodel.studies import landing_campaign as LC
+from quadmodel.studies import landing_results as LR
+from quadmodel.studies.calibrate import load_calibrated
 
 RESULTS = Path(__file__).resolve().parent.parent / "data" / "landing" / "campaigns.csv"
 #: A run's row does not depend on its batch (`tests/test_landing_batches.py`), so any

@@ -9,8 +9,8 @@ from quadmodel.control.lq_controller import LQController
 from quadmodel.errors import QuadmodelError
 from quadmodel.model import linear
 from quadmodel.model.parameters import ParameterError, Parameters
-from quadmodel.simulation import lqg
-from quadmodel.simulation.calibrate import load_calibrated
+from quadmodel.studies import lqg
+from quadmodel.studies.calibrate import load_calibrated
 
 P = Parameters()
 

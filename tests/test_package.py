@@ -22,15 +22,13 @@ MODULES = sorted(p for p in ROOT.rglob("*.py") if "templates" not in p.parts)
 #: `diagrams` draws the block diagrams from the model's and the controllers' names and sizes,
 #: so it sits just above control; nothing in the package imports it.
 #: Modules not named here are the workbook layer (scorecard, report, export, command line).
-#: Within the simulator, the studies that fly it (campaigns, fits, Monte Carlo runs) sit above
-#: its core (the loop, the plant additions, the platform, the metrics, the landing logic, the
-#: estimators): the core imports no study. More specific prefixes come first.
-STUDIES = ("campaign", "calibrate", "validation", "twin", "inconsistency", "landing_campaign",
-           "landing_results", "lqg")
-LAYERS = {**{f"quadmodel.simulation.{m}": 3.5 for m in STUDIES},
-          "quadmodel.errors": 0, "quadmodel.published": 0, "quadmodel.files": 0,
+#: The studies (campaigns, fits, Monte Carlo runs) sit above the simulator they fly (the
+#: loop, the plant additions, the platform, the metrics, the landing logic, the estimators):
+#: the simulator imports no study.
+LAYERS = {"quadmodel.errors": 0, "quadmodel.published": 0, "quadmodel.files": 0,
           "quadmodel.model": 1,
           "quadmodel.plotting": 1.5, "quadmodel.control": 2, "quadmodel.diagrams": 2.5, "quadmodel.simulation": 3,
+          "quadmodel.studies": 3.5,
           "quadmodel.identification": 4}
 WORKBOOK = 5
 MAX_LINES = 650
@@ -71,7 +69,7 @@ def test_the_layer_rule_catches_an_upward_import():
     assert layer("quadmodel.model.linear") < layer("quadmodel.control.lq")
     assert layer("quadmodel.scorecard") == WORKBOOK
     assert layer("quadmodel.identification.sysid") > layer("quadmodel.simulation.simulate")
-    assert layer("quadmodel.simulation.estimators") < layer("quadmodel.simulation.campaign")
+    assert layer("quadmodel.simulation.estimators") < layer("quadmodel.studies.campaign")
 
 
 @pytest.mark.parametrize("name", sorted(GRAPH))

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 import test_simulate_speed_paths as speed
-from quadmodel.simulation import landing_campaign as LC
-from quadmodel.simulation import landing_results as LR
+from quadmodel.studies import landing_campaign as LC
+from quadmodel.studies import landing_results as LR
 
 pytestmark = pytest.mark.slow
 
@@ -26,7 +26,7 @@ SCRIPT = textwrap.dedent(f"""
     import pickle, sys
     sys.path.insert(0, {str(TESTS)!r})
     import test_simulate_speed_paths as speed
-    from quadmodel.simulation import landing_campaign as LC, landing_results as LR
+    from quadmodel.studies import landing_campaign as LC, landing_results as LR
     table = LC.fly_landings(LC.LandingSetup(**LR.CAMPAIGNS[2]), range({LANDINGS.start},
                                                                       {LANDINGS.stop}), 0).table
     pickle.dump((speed._runs(), table), open(sys.argv[1], "wb"))

@@ -19,7 +19,8 @@ from quadmodel.control import lq, pid
 from quadmodel.control.lq_controller import LQController
 from quadmodel.model import forces, linear, nonlinear
 from quadmodel.model.parameters import Parameters, parse_assignments, with_overrides
-from quadmodel.simulation import campaign, platform, scenarios
+from quadmodel.simulation import platform, scenarios
+from quadmodel.studies import campaign
 from quadmodel.simulation.simulate import MixedBatch, SimulationError, simulate
 
 T = 0.02

@@ -9,7 +9,8 @@ import pandas as pd
 import pytest
 
 from quadmodel.control.pid import PIDController
-from quadmodel.simulation import campaign, platform, scenarios
+from quadmodel.simulation import platform, scenarios
+from quadmodel.studies import campaign
 from quadmodel.simulation.scenarios import ScenarioError
 from quadmodel.simulation.simulate import MixedBatch, SimulationError, simulate
 

@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from quadmodel.simulation import campaign
+from quadmodel.studies import campaign
 from quadmodel import claims, published, scorecard
 from quadmodel.__main__ import main
 from quadmodel.control import lq

@@ -1,4 +1,4 @@
-"""The flight twin's folds (quadmodel.simulation.twin) and `validate`.
+"""The flight twin's folds (quadmodel.studies.twin) and `validate`.
 
 The fold logic is tested on synthetic grids (plants whose cells are made, not flown), so
 that what picks a plant and what counts as met or reachable is checked exactly; the
@@ -13,7 +13,7 @@ import pytest
 
 from quadmodel import published
 from quadmodel.model.parameters import Parameters
-from quadmodel.simulation import calibrate, twin
+from quadmodel.studies import calibrate, twin
 
 KEYS = ["table", "controller", "axis", "direction", "metric"]
 

@@ -431,7 +431,7 @@ def noise_model(p: Parameters) -> NoiseModel:
       through ``Gamma``;
     * the coloured force disturbances of the plant additions, ``dist_sigma_{x,y,z}`` [N]
       with correlation times ``dist_tau_{x,y,z}`` [s] (calibrated to Table 14.1:
-      ``quadmodel.simulation.calibrate.load_calibrated()``; 0 at the defaults). They enter
+      ``quadmodel.studies.calibrate.load_calibrated()``; 0 at the defaults). They enter
       the velocities as ``F / m`` (hover, ``psi = 0``: earth and body axes agree). A
       Gauss-Markov process is not white, and the 15 observer states of `LQController` leave
       no room for its states, so it is replaced by the white noise of the same low-frequency

@@ -1,2 +1,3 @@
-"""Chapters 11.7, 12 and 14: the sampled-data closed-loop simulator, step and tracking
-metrics, the moving platform's path and the flight-test scenarios."""
+"""Chapters 11.7, 12 and 16: the simulator core - the sampled-data closed loop and its plant
+additions, step and tracking metrics, the moving platform's path, the landing logic and the
+platform estimators. The studies that fly it are in `quadmodel.studies`."""

@@ -42,7 +42,7 @@ will be ``lambda`` seconds later if it keeps its velocity. `tracking_reference` 
 reference for `quadmodel.simulation.simulate.simulate`. This module is the path model only:
 the closed-loop flights over it, Table 14.4's residuals and the report's hand tuning of
 lambda as a sweep are in `quadmodel.simulation.scenarios` (`fly_sweep`, `tracking_errors`,
-`best_lambda`) and Test 8 in `quadmodel.simulation.campaign`.
+`best_lambda`) and Test 8 in `quadmodel.studies.campaign`.
 """
 
 from __future__ import annotations

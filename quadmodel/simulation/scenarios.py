@@ -1,6 +1,6 @@
 """Scenarios flown on the nonlinear plant (`quadmodel.simulation.simulate`): the LQ step
 simulations of ch. 11.7 and the lambda sweeps of ch. 12.1 (eq. 12.1), and the batching
-they share with the flight-test campaign of Appendix A.4 (`quadmodel.simulation.campaign`).
+they share with the flight-test campaign of Appendix A.4 (`quadmodel.studies.campaign`).
 
 Batching: one `simulate` call flies all runs of equal duration (B runs), PID and LQ runs
 side by side through `simulate.MixedBatch` (`run_batch`); a run's numbers depend on its run

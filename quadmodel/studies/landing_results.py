@@ -16,8 +16,8 @@ import numpy as np
 import pandas as pd
 
 from quadmodel.simulation import landing
-from quadmodel.simulation.calibrate import load_calibrated
-from quadmodel.simulation.landing_campaign import (CONTROLLERS, SPEEDS, LandingCampaignError,
+from quadmodel.studies.calibrate import load_calibrated
+from quadmodel.studies.landing_campaign import (CONTROLLERS, SPEEDS, LandingCampaignError,
                                                    LandingRuns, LandingSetup, run_landings)
 
 __all__ = ["CAMPAIGNS", "TURBULENCE_CAMPAIGNS", "campaign_tables", "write_campaigns",

@@ -92,7 +92,7 @@ from quadmodel import published
 from quadmodel.errors import QuadmodelError
 from quadmodel.model.parameters import Parameters
 from quadmodel.simulation import metrics
-from quadmodel.simulation.campaign import FLIGHT_VICON_VARIANCE, flight_tests
+from quadmodel.studies.campaign import FLIGHT_VICON_VARIANCE, flight_tests
 from quadmodel.simulation.scenarios import CONTROLLERS, make_controllers, run_batch
 
 __all__ = ["CALIBRATED", "AXES", "FITTED", "SIGMA_UNIT", "TAU_GRID", "DELAY_GRID", "SEEDS",
@@ -473,7 +473,7 @@ def write(result: Fit, path: Path | str = CALIBRATED) -> Path:
               "drag_quad", "dropout_rate")}
     lines = ["# COMPUTED OUTPUT - do not edit. Regenerate with `make calibrate`",
              "# (python -m quadmodel calibrate); the estimator is documented in",
-             "# quadmodel/simulation/calibrate.py. Plant additions fitted to Table 14.1 alone",
+             "# quadmodel/studies/calibrate.py. Plant additions fitted to Table 14.1 alone",
              "# (Test 1 hover, mean and max |r| in x, y, z, PID and LQ; data/flight_tables.csv).",
              "", "[parameters]"]
     lines += [f"{n} = {result.estimates[n]:.6g}  # {_unit(n)}" for n in FITTED]

@@ -1,5 +1,5 @@
 """Held-out validation of the calibrated plant: Tables 14.2-14.4 and the ch. 14.3 lags, which
-the calibration on Table 14.1 (`quadmodel.simulation.calibrate`) never sees.
+the calibration on Table 14.1 (`quadmodel.studies.calibrate`) never sees.
 
 `held_out` flies Tests 3-6 and 8 of Appendix A.4 (as `campaign.run_campaign` does: battery
 from full, ch. 1.3 Vicon noise, true-position metrics, platform path seed 0, simulate seed
@@ -36,7 +36,7 @@ from quadmodel import published
 from quadmodel.control import lq
 from quadmodel.model.parameters import Parameters
 from quadmodel.simulation import platform
-from quadmodel.simulation.campaign import (FLIGHT_VICON_VARIANCE, Campaign, flight_tests,
+from quadmodel.studies.campaign import (FLIGHT_VICON_VARIANCE, Campaign, flight_tests,
                                            run_index, side_by_side, sine_table, step_table,
                                            table_14_4)
 from quadmodel.simulation.scenarios import CONTROLLERS, FlightRun, make_controllers, run_batch
@@ -60,7 +60,7 @@ def fly(p: Parameters, seeds=SEEDS, *, noise: bool = True, path_seed: int = 0,
     `design`, default the printed design for `p` without its additions; the PID's gains
     those of `base`, default `p` without its additions).
     One `simulate` call per test duration for all seeds and controllers."""
-    from quadmodel.simulation.calibrate import printed_design_parameters
+    from quadmodel.studies.calibrate import printed_design_parameters
 
     base = base if base is not None else printed_design_parameters(p)
     design = design if design is not None else lq.design(base)
@@ -171,7 +171,7 @@ def gain_diagnosis(p: Parameters, factors, seeds=(0,)) -> pd.DataFrame:
     controller, axis, direction, metric) of rise time and overshoot: ``simulated`` (median
     over `seeds`), ``flight``, and ``toward`` (the scaled gains' cell closer to the flight
     than the printed gains' cell, for factor != 1)."""
-    from quadmodel.simulation.calibrate import printed_design_parameters
+    from quadmodel.studies.calibrate import printed_design_parameters
 
     base = printed_design_parameters(p)
     printed = lq.design(base)

@@ -37,8 +37,9 @@ import pandas as pd
 from quadmodel import published
 from quadmodel.errors import QuadmodelError
 from quadmodel.model.parameters import Parameters
-from quadmodel.simulation import calibrate, metrics
-from quadmodel.simulation.campaign import CONTROLLERS, step_target
+from quadmodel.simulation import metrics
+from quadmodel.studies import calibrate
+from quadmodel.studies.campaign import CONTROLLERS, step_target
 
 __all__ = ["InconsistencyError", "SETTLING_BAND", "STEP_WINDOW", "STEP_SIZES", "LAG_TAUS",
            "LAG_DELAYS", "OvershootFloor", "z_overshoot_floor", "settling_band",
@@ -142,7 +143,7 @@ def settling_times(p: Parameters, bands=(0.02, 0.05, 0.10), seeds=(0, 1, 2, 3),
     (fractions of the step), median over `seeds` (inf when most never settle), after a
     centred moving average of `smooth` seconds (0: none): one row per (controller, axis,
     direction), a column per band, and the flown value."""
-    from quadmodel.simulation import validation
+    from quadmodel.studies import validation
 
     if not smooth >= 0:
         raise InconsistencyError(f"smooth is a window in seconds >= 0, got {smooth!r}")

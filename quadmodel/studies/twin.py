@@ -53,7 +53,7 @@ from scipy.optimize import minimize_scalar
 
 from quadmodel.errors import QuadmodelError
 from quadmodel.model.parameters import Parameters
-from quadmodel.simulation import calibrate, validation
+from quadmodel.studies import calibrate, validation
 
 __all__ = ["TwinError", "FOLDS", "CAP", "GRID", "REPLICATES", "TABLE_14_1_TOLERANCE",
            "fit_labels", "fold_masks", "refit_disturbances", "plant_cells", "grid_point",
@@ -367,7 +367,7 @@ def write_ensemble(members: pd.DataFrame, noise: float, candidates: int,
     from quadmodel import files
 
     header = (f"# COMPUTED OUTPUT - do not edit; python -m quadmodel validate --recompute "
-              f"(quadmodel/simulation/twin.py)\n"
+              f"(quadmodel/studies/twin.py)\n"
               f"# The flight twin's ensemble: {len(members)} of {candidates} candidates "
               f"(scrambled Sobol, seed {ENSEMBLE_SEED}) from the box {ENSEMBLE_BOX}, each with "
               f"the Table 14.1 disturbances re-fitted, kept when Table 14.1 is met within one "
@@ -413,7 +413,7 @@ def write_results(cells: pd.DataFrame, results: list[FoldResult],
     files.write_bytes(grid_file, gzip.compress(cells.to_csv(index=False, float_format="%.6g")
                                                .encode(), mtime=0))
     doc = {"note": "COMPUTED OUTPUT - do not edit; python -m quadmodel validate --recompute "
-                   "(quadmodel/simulation/twin.py)",
+                   "(quadmodel/studies/twin.py)",
            "grid": {k: list(v) for k, v in GRID.items()}, "replicates": list(REPLICATES),
            "folds": [asdict(r) for r in results],
            "ablation": [] if ablated is None else [

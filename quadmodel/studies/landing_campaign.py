@@ -58,8 +58,8 @@ from quadmodel.errors import QuadmodelError
 from quadmodel.model import ground_effect
 from quadmodel.model.parameters import ParameterError, Parameters, finite_number
 from quadmodel.simulation import disturbances, estimators, landing
-from quadmodel.simulation.calibrate import load_calibrated
-from quadmodel.simulation.campaign import FLIGHT_VICON_VARIANCE
+from quadmodel.studies.calibrate import load_calibrated
+from quadmodel.studies.campaign import FLIGHT_VICON_VARIANCE
 from quadmodel.simulation.platform import AREA, random_path
 from quadmodel.simulation.scenarios import make_controllers
 from quadmodel.simulation.simulate import NOISE_CHUNK, Dropouts, _StackedParameters
@@ -503,7 +503,7 @@ def run_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
     ``submit(fn, arg).result()`` works), else here, with a progress bar on stderr when
     `progress`. Runs are seeded by ``(seed, run)``, so the table equals one `fly_landings`
     call's whichever way it is split (tested)."""
-    from quadmodel.simulation.campaign import _progress
+    from quadmodel.studies.campaign import _progress
 
     ids = _run_ids(runs)
     if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
