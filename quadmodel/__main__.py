@@ -240,43 +240,49 @@ def _speed(text: str) -> float:
     return value
 
 
+def _recompute_twin(args: argparse.Namespace) -> None:
+    """Fly the twin's grid, folds, ablation and ensemble and write the committed files."""
+    from quadmodel.studies import twin
+
+    for path in (twin.GRID_FILE, twin.FOLDS_FILE, twin.ENSEMBLE_FILE):
+        files.check_output(path, "twin result", probe=True)
+    start = time.monotonic()
+    executor = None
+    if args.workers:
+        from quadmodel.studies.landing_campaign import worker_pool
+        executor = worker_pool(args.workers)
+    try:
+        cells = twin.grid_cells(executor=executor, progress=not args.json)
+        results = twin.folds(cells)
+        everything = twin.fold_plant(next(r for r in results if r.fold == "all"))
+        ablated = twin.ablation(everything)
+        twin.write_results(cells, results, ablated, twin.GRID_FILE, twin.FOLDS_FILE)
+        candidates = twin.ensemble_candidates()
+        drawn = twin.grid_cells(points=candidates, executor=executor,
+                                progress=not args.json)
+        noise = twin.loss_noise(everything)
+        twin.write_ensemble(twin.select_ensemble(drawn, noise), noise, len(candidates),
+                            twin.ENSEMBLE_FILE)
+    except KeyboardInterrupt:
+        _stop(executor)
+        raise
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    if not args.json:
+        print(f"wrote {twin.GRID_FILE}, {twin.FOLDS_FILE} and {twin.ENSEMBLE_FILE} in "
+              f"{time.monotonic() - start:.0f} s")
+
+
 def _cmd_validate(args: argparse.Namespace) -> int:
     from quadmodel.studies import twin
 
     if args.workers and not args.recompute:
         raise twin.TwinError("--workers flies the grid: it needs --recompute")
     if args.recompute:
-        for path in (twin.GRID_FILE, twin.FOLDS_FILE, twin.ENSEMBLE_FILE):
-            files.check_output(path, "twin result", probe=True)
-        start = time.monotonic()
-        executor = None
-        if args.workers:
-            from quadmodel.studies.landing_campaign import worker_pool
-            executor = worker_pool(args.workers)
-        try:
-            cells = twin.grid_cells(executor=executor, progress=not args.json)
-            results = twin.folds(cells)
-            everything = twin.fold_plant(next(r for r in results if r.fold == "all"))
-            ablated = twin.ablation(everything)
-            twin.write_results(cells, results, ablated, twin.GRID_FILE, twin.FOLDS_FILE)
-            candidates = twin.ensemble_candidates()
-            drawn = twin.grid_cells(points=candidates, executor=executor,
-                                    progress=not args.json)
-            noise = twin.loss_noise(everything)
-            twin.write_ensemble(twin.select_ensemble(drawn, noise), noise, len(candidates),
-                                twin.ENSEMBLE_FILE)
-        except KeyboardInterrupt:
-            _stop(executor)
-            raise
-        finally:
-            if executor is not None:
-                executor.shutdown()
-        if not args.json:
-            print(f"wrote {twin.GRID_FILE}, {twin.FOLDS_FILE} and {twin.ENSEMBLE_FILE} in "
-                  f"{time.monotonic() - start:.0f} s")
-    else:
-        results = twin.load_results(twin.FOLDS_FILE)
-        ablated = twin.load_ablation(twin.FOLDS_FILE)
+        _recompute_twin(args)
+    results = twin.load_results(twin.FOLDS_FILE)
+    ablated = twin.load_ablation(twin.FOLDS_FILE)
     if args.fold:
         results = [r for r in results if r.fold == args.fold]
     rows = ablated.astype(object).where(ablated.notna(), None).to_dict("records")
@@ -452,8 +458,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="one fold only (default: every fold)")
     val.add_argument("--json", action="store_true", help="print one strict JSON object")
     val.add_argument("--recompute", action="store_true",
-                     help="fly the grid and the replicates again and rewrite the committed "
-                          "results (several minutes)")
+                     help="fly the grid, the replicates and the ensemble again and rewrite "
+                          "the committed results (about 25 minutes on 2 cores)")
     val.add_argument("--workers", type=_whole("--workers", 1, 64, "2"),
                      help="with --recompute: fly the grid's plants on N local processes")
     val.set_defaults(func=_cmd_validate)
