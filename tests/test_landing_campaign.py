@@ -141,3 +141,22 @@ def test_land_one_json_is_one_strict_object(capsys, tmp_path):
     out = json.loads(capsys.readouterr().out)
     assert out["runs"] == 1 and out["task"] == "land"
     assert plot.stat().st_size > 10_000
+
+
+def test_the_predictor_measures_one_set_of_platform_paths(monkeypatch):
+    from quadmodel.simulation import estimators
+
+    p = Parameters()
+    made = []
+    real = estimators.random_path
+    monkeypatch.setattr(estimators, "random_path",
+                        lambda *a, **k: made.append(a) or real(*a, **k))
+    monkeypatch.setattr(lc, "_PREDICTORS", {})
+    predictor, lead = lc.predictor_for(p, "LQ", 0.3)
+    assert len(made) == len(estimators.STATISTICS_SEEDS)
+    # The same filter and lead as the two measures on their own paths.
+    paths = estimators.statistics_paths(T=p.T, speed=0.3)
+    assert estimators.platform_statistics(T=p.T, paths=paths) == \
+        estimators.platform_statistics(T=p.T, speed=0.3)
+    assert estimators.platform_frequency(T=p.T, paths=paths) == \
+        estimators.platform_frequency(T=p.T, speed=0.3)

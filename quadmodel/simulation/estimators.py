@@ -59,7 +59,8 @@ from quadmodel.simulation.scenarios import make_controllers, tracking_errors
 from quadmodel.simulation.simulate import MixedBatch, simulate
 
 __all__ = ["EstimatorError", "MotionModel", "constant_velocity", "singer",
-           "PlatformStatistics", "platform_statistics", "platform_frequency", "loop_lag",
+           "PlatformStatistics", "STATISTICS_SEEDS", "statistics_paths", "platform_statistics",
+           "platform_frequency", "loop_lag",
            "Gain", "steady_state_gain", "predictor", "predict", "vicon_positions",
            "eq_12_1_positions", "kalman_positions", "PredictedReference",
            "predicted_reference", "fly_prediction"]
@@ -174,17 +175,33 @@ def _paths_for(seeds, duration, T, path_kwargs) -> list[PlatformPath]:
     return [random_path(duration, s, T, **(path_kwargs or {})) for s in seeds]
 
 
+#: The path seeds `platform_statistics` and `platform_frequency` measure by default (other
+#: seeds than the flights', so the filter is not fitted to the paths it is judged on).
+STATISTICS_SEEDS = tuple(range(100, 110))
+
+
+def statistics_paths(seeds: Sequence[int] = STATISTICS_SEEDS,
+                     duration: float | None = None, T: float | None = None,
+                     **path_kwargs) -> list[PlatformPath]:
+    """The platform paths ``random_path(duration, seed, T, **path_kwargs)`` (default
+    `duration` `STATISTICS_DURATION`) that `platform_statistics` and `platform_frequency`
+    measure: made once, they can be given to both (``paths=``)."""
+    return _paths_for(seeds, STATISTICS_DURATION if duration is None else duration, T,
+                      path_kwargs)
+
+
 #: [s] Length of each path `platform_statistics` measures by default.
 STATISTICS_DURATION = 600.0
 
 
-def platform_statistics(seeds: Sequence[int] = tuple(range(100, 110)),
+def platform_statistics(seeds: Sequence[int] = STATISTICS_SEEDS,
                         duration: float = STATISTICS_DURATION,
-                        T: float | None = None, **path_kwargs) -> PlatformStatistics:
+                        T: float | None = None, *, paths: list[PlatformPath] | None = None,
+                        **path_kwargs) -> PlatformStatistics:
     """Measure `PlatformStatistics` on ``random_path(duration, seed, T, **path_kwargs)`` for
-    each seed (seeds other than the flights' by default, so the filter is not fitted to
-    the paths it is judged on)."""
-    paths = _paths_for(seeds, duration, T, path_kwargs)
+    each seed (`STATISTICS_SEEDS` by default), or on the `paths` given (`statistics_paths`;
+    then `duration` is recorded as given)."""
+    paths = _paths_for(seeds, duration, T, path_kwargs) if paths is None else paths
     dv2 = sum(float(np.sum(np.diff(q.vx) ** 2) + np.sum(np.diff(q.vy) ** 2)) for q in paths)
     total = sum(q.duration for q in paths)
     contacts = sum(q.contacts.size for q in paths)
@@ -197,12 +214,14 @@ def platform_statistics(seeds: Sequence[int] = tuple(range(100, 110)),
                               tuple(int(s) for s in seeds))
 
 
-def platform_frequency(seeds: Sequence[int] = tuple(range(100, 110)), duration: float = 600.0,
-                       T: float | None = None, **path_kwargs) -> float:
+def platform_frequency(seeds: Sequence[int] = STATISTICS_SEEDS,
+                       duration: float = STATISTICS_DURATION, T: float | None = None, *,
+                       paths: list[PlatformPath] | None = None, **path_kwargs) -> float:
     """The median frequency [rad/s] of the platform's velocity (Welch spectrum of vx and vy,
     averaged over the paths): half the velocity power lies below it. Eq. 12.1's error
-    ``lambda v`` is driven by the velocity, so that is the frequency its lead must fit."""
-    paths = _paths_for(seeds, duration, T, path_kwargs)
+    ``lambda v`` is driven by the velocity, so that is the frequency its lead must fit.
+    `paths`: measure these instead (`statistics_paths`)."""
+    paths = _paths_for(seeds, duration, T, path_kwargs) if paths is None else paths
     spectra = []
     for q in paths:
         for v in (q.vx, q.vy):

@@ -231,10 +231,12 @@ def predictor_for(p: Parameters, controller: str, speed: float) -> tuple[_Predic
 
     key = (p.T, FLIGHT_VICON_VARIANCE, controller, float(speed))
     if key not in _PREDICTORS:
-        stats = estimators.platform_statistics(T=p.T, speed=speed)
+        # One set of paths for both measures (they are the same seeded paths).
+        paths = estimators.statistics_paths(T=p.T, speed=speed)
+        stats = estimators.platform_statistics(T=p.T, paths=paths)
         model = stats.models(p.T, FLIGHT_VICON_VARIANCE)["CV"]
         gain = estimators.steady_state_gain(model)
-        omega = estimators.platform_frequency(T=p.T, speed=speed)
+        omega = estimators.platform_frequency(T=p.T, paths=paths)
         loop = Loop(p).tracking("x") if controller == "LQ" else pid.pid_closed_loop(p)[0, 0]
         lead = estimators.loop_lag(loop, omega)
         _PREDICTORS[key] = (_Predictor(np.asarray(gain.M)[:, 0], np.asarray(model.Phi),
