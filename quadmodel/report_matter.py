@@ -22,7 +22,7 @@ from pathlib import Path
 from quadmodel.errors import QuadmodelError
 from quadmodel.plotting import latex_escape
 
-__all__ = ["ROOT", "REFERENCES", "ORIGINAL", "ReferenceError", "Reference", "git_describe",
+__all__ = ["ROOT", "REFERENCES", "ORIGINAL", "BibliographyError", "Reference", "git_describe",
            "version", "build_date", "licence", "titlepage_latex", "front_matter_html",
            "load_references", "cite_key", "bibliography_markdown", "cited_author_years"]
 
@@ -41,7 +41,7 @@ ORIGINAL = {
 }
 
 
-class ReferenceError(QuadmodelError, ValueError):
+class BibliographyError(QuadmodelError, ValueError):
     """``data/references.toml`` is malformed; the message names the entry and the field."""
 
 
@@ -155,28 +155,28 @@ def load_references(path: str | os.PathLike = REFERENCES) -> list[Reference]:
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ReferenceError(f"{path}: cannot read the bibliography ({exc})") from None
+        raise BibliographyError(f"{path}: cannot read the bibliography ({exc})") from None
     refs, seen = [], set()
     fields = set(Reference.__dataclass_fields__)
     for i, e in enumerate(data.get("reference", [])):
         name = f"{path.name} entry {i + 1} ({e.get('key', 'no key')})"
         unknown = set(e) - fields
         if unknown:
-            raise ReferenceError(f"{name}: unknown field(s) {sorted(unknown)}; use {sorted(fields)}")
+            raise BibliographyError(f"{name}: unknown field(s) {sorted(unknown)}; use {sorted(fields)}")
         if not isinstance(e.get("key"), str) or e["key"] in seen:
-            raise ReferenceError(f"{name}: needs a unique string key")
+            raise BibliographyError(f"{name}: needs a unique string key")
         authors = e.get("authors")
         if not (isinstance(authors, list) and authors and all(isinstance(a, str) and a.strip()
                                                                for a in authors)):
-            raise ReferenceError(f"{name}: authors must be a non-empty list of names")
+            raise BibliographyError(f"{name}: authors must be a non-empty list of names")
         if not (isinstance(e.get("title"), str) and e["title"].strip()):
-            raise ReferenceError(f"{name}: needs a title")
+            raise BibliographyError(f"{name}: needs a title")
         if not isinstance(e.get("year"), int):
-            raise ReferenceError(f"{name}: year must be an integer")
+            raise BibliographyError(f"{name}: year must be an integer")
         seen.add(e["key"])
         refs.append(Reference(**{**e, "authors": tuple(authors)}))
     if not refs:
-        raise ReferenceError(f"{path}: no [[reference]] entries")
+        raise BibliographyError(f"{path}: no [[reference]] entries")
     return refs
 
 

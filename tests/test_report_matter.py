@@ -86,10 +86,10 @@ def test_citation_finder():
 def test_malformed_reference_named(tmp_path):
     bad = tmp_path / "r.toml"
     bad.write_text('[[reference]]\nkey = "x"\nauthors = []\ntitle = "t"\nyear = 2000\n')
-    with pytest.raises(report_matter.ReferenceError, match="authors"):
+    with pytest.raises(report_matter.BibliographyError, match="authors"):
         report_matter.load_references(bad)
     bad.write_text('[[reference]]\nkey = "x"\nauthors = ["a"]\ntitle = "t"\nyear = "2000"\n')
-    with pytest.raises(report_matter.ReferenceError, match="year"):
+    with pytest.raises(report_matter.BibliographyError, match="year"):
         report_matter.load_references(bad)
 
 
