@@ -55,7 +55,7 @@ from quadmodel.simulation import disturbances
 
 __all__ = ["STATE_NAMES", "MEASUREMENT_NAMES", "REFERENCE_NAMES", "INPUT_NAMES",
            "NOISE_CHUNK", "SimulationError", "SimulationResult", "Dropouts", "MixedBatch",
-           "simulate"]
+           "StackedParameters", "simulate"]
 
 STATE_NAMES = linear.STATE_NAMES
 MEASUREMENT_NAMES = tuple(f"meas_{n}" for n in linear.OUTPUT_NAMES)
@@ -70,7 +70,7 @@ class SimulationError(nonlinear.SimulationError):
     """Arguments a closed-loop simulation cannot use (shapes, values, controllers)."""
 
 
-class _StackedParameters:
+class StackedParameters:
     """Duck-typed `Parameters` for `nonlinear.rhs`: a field equal over the runs is a float,
     a field that differs is an array ``(B,)`` (it broadcasts with ``x[..., i]``)."""
 
@@ -337,7 +337,7 @@ class _Batch:
     run_ids: np.ndarray
     plist: list[Parameters] | None      # one Parameters per run, or None (one for all)
     nominal: Parameters
-    plant: object                       # nominal, or the runs' _StackedParameters
+    plant: object                       # nominal, or the runs' StackedParameters
     x0: np.ndarray
     seed: int
     substeps: int
@@ -382,7 +382,7 @@ def _validate(reference, t_final, params, position, x0, runs, seed, substeps, no
                                     ("reference", rows(ref_const))])
     nominal = params if isinstance(params, Parameters) else (plist[0] if plist else
                                                              Parameters())
-    plant = _StackedParameters(plist) if plist else nominal
+    plant = StackedParameters(plist) if plist else nominal
     T = float(nominal.T)
     try:
         t_final = float(t_final)

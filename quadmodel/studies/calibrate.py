@@ -98,6 +98,7 @@ from quadmodel.simulation.scenarios import CONTROLLERS, make_controllers, run_ba
 __all__ = ["CALIBRATED", "AXES", "FITTED", "SIGMA_UNIT", "TAU_GRID", "DELAY_GRID", "SEEDS",
            "SEED", "CHI2_95", "H_LOG", "XTOL", "MAX_STEP", "MAX_ITER",
            "CalibrationError", "Fit", "targets", "hover_errors", "hover_statistics", "run_ids",
+           "fly_hovers",
            "response_surface", "fit_surface", "refine", "profile", "fit", "write",
            "load_fit", "load_calibrated", "calibrated_cells", "printed_design_parameters"]
 
@@ -208,7 +209,10 @@ def run_ids(seeds=SEEDS) -> list[int]:
     return [_FIRST_RUN + 10 * int(s) + CONTROLLERS.index(c) for s in seeds for c in CONTROLLERS]
 
 
-def _fly(plant: Parameters, seeds) -> pd.DataFrame:
+def fly_hovers(plant: Parameters, seeds) -> pd.DataFrame:
+    """The Table 14.1 statistics of plant `plant` on the calibration's runs of `seeds`
+    (`run_ids`), long form: controller, axis, metric (``mean_abs`` / ``max_abs``), value
+    [m], seed."""
     # One batch per plant: run indices are distinct within a batch, so common random numbers
     # across plants need a batch each.
     stats = hover_statistics([plant] * (len(seeds) * len(CONTROLLERS)), run_ids(seeds),
@@ -228,9 +232,9 @@ def response_surface(taus=TAU_GRID, delays=DELAY_GRID, seeds=SEEDS, *,
     for d in delays:
         start = time.perf_counter()
         for t in taus:
-            out.append(_fly(_plant([SIGMA_UNIT] * 3, [t] * 3, d), seeds).assign(tau=t, delay=d))
+            out.append(fly_hovers(_plant([SIGMA_UNIT] * 3, [t] * 3, d), seeds).assign(tau=t, delay=d))
         # The floor: no disturbance (Vicon noise, and in z the battery's drift under PID).
-        out.append(_fly(_plant([0.0] * 3, [1.0] * 3, d), seeds).assign(tau=0.0, delay=d))
+        out.append(fly_hovers(_plant([0.0] * 3, [1.0] * 3, d), seeds).assign(tau=0.0, delay=d))
         _say(f"surface: delay {d} samples, {(len(taus) + 1) * len(seeds) * len(CONTROLLERS)} "
              f"hovers of 450 s in {time.perf_counter() - start:.1f} s", progress)
     return pd.concat(out, ignore_index=True)
@@ -312,7 +316,7 @@ def refine(sol: dict, flown: pd.DataFrame, seeds=SEEDS, tau_bounds=(TAU_GRID[0],
         s = dict(sigma={a: float(np.exp(theta[a][0] + shift[0])) for a in AXES},
                  tau={a: float(np.exp(theta[a][1] + shift[1])) for a in AXES},
                  delay=sol["delay"])
-        return _fly(_sol_plant(s), seeds)
+        return fly_hovers(_sol_plant(s), seeds)
 
     step, best = np.inf, {a: (np.inf, None) for a in AXES}
     for it in range(1, MAX_ITER + 1):
@@ -354,7 +358,7 @@ def refine(sol: dict, flown: pd.DataFrame, seeds=SEEDS, tau_bounds=(TAU_GRID[0],
     out = dict(sigma={a: float(np.exp(theta[a][0])) for a in AXES},
                tau={a: float(np.exp(theta[a][1])) for a in AXES}, delay=sol["delay"],
                cost=sol["cost"])
-    return out, _fly(_sol_plant(out), seeds), dict(iterations=it, last_step=step)
+    return out, fly_hovers(_sol_plant(out), seeds), dict(iterations=it, last_step=step)
 
 
 def _cells(flights: pd.DataFrame, flown: pd.DataFrame) -> pd.DataFrame:
@@ -530,7 +534,7 @@ def calibrated_cells(p: Parameters, seeds=SEEDS) -> pd.DataFrame:
     """The 12 Table 14.1 cells flown with plant `p` on the fit's runs `run_ids` (so the
     calibrated parameters give the file's ``simulated`` column): controller, axis,
     metric, flown, simulated (mean over `seeds`), seed_sd_log, ratio."""
-    return _cells(_fly(p, seeds), targets())
+    return _cells(fly_hovers(p, seeds), targets())
 
 
 if __name__ == "__main__":

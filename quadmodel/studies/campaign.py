@@ -57,7 +57,7 @@ __all__ = ["SINE_OMEGA", "SINE_WINDOW", "FLIGHT_VICON_VARIANCE", "FLIGHT_TABLES"
            "StickDeadZone", "sine_reference", "FlightTest", "flight_tests", "run_index",
            "Campaign", "run_campaign", "table_14_1", "step_table", "sine_table",
            "platform_positions", "table_14_4", "flight_values", "side_by_side", "MC_RANGES",
-           "perturbed_parameters", "monte_carlo"]
+           "perturbed_parameters", "progress_bar", "monte_carlo"]
 
 #: Angular frequency of the sinusoids of Tests 6 and 7 (A.4.1, ch. 14.3) [rad/s].
 SINE_OMEGA = math.pi / 4
@@ -461,7 +461,7 @@ def perturbed_parameters(n: int, seed: int, base: Parameters | None = None,
     return out
 
 
-def _progress(total: int, desc: str):
+def progress_bar(total: int, desc: str):
     """tqdm when installed, else a one-line text bar on stderr."""
     if importlib.util.find_spec("tqdm") is not None:
         from tqdm.auto import tqdm
@@ -518,7 +518,7 @@ def monte_carlo(n: int, *, kind: str = "hover", controllers: Sequence[str] = CON
     duration = test.duration if duration is None else float(duration)
     every = 5 if kind == "hover" else 1
     rows = []
-    bar = _progress(n, f"Monte Carlo {kind}") if progress else None
+    bar = progress_bar(n, f"Monte Carlo {kind}") if progress else None
     for start in range(0, n, chunk):
         ids = list(range(start, min(n, start + chunk)))
         jobs = [(c, test.reference, i * len(controllers) + k) for i in ids

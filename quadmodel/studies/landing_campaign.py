@@ -62,7 +62,7 @@ from quadmodel.studies.calibrate import load_calibrated
 from quadmodel.studies.campaign import FLIGHT_VICON_VARIANCE
 from quadmodel.simulation.platform import AREA, random_path
 from quadmodel.simulation.scenarios import make_controllers
-from quadmodel.simulation.simulate import NOISE_CHUNK, Dropouts, _StackedParameters
+from quadmodel.simulation.simulate import NOISE_CHUNK, Dropouts, StackedParameters
 from quadmodel.simulation.surface import (LIFT_OFF, Surface, body_axes, earth_velocity,
                                           rest_on_pad)
 
@@ -297,7 +297,7 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
     N = int(round(horizon / T))
     draws = [_draws(r, seed, setup, T, horizon + _PATH_MARGIN) for r in ids]
     mass = np.array([d[0] for d in draws])
-    plants = _StackedParameters([_with_mass(p0, f) for f in mass])
+    plants = StackedParameters([_with_mass(p0, f) for f in mass])
     K = N + 1
     px = np.stack([d[1].x[:K] for d in draws]), np.stack([d[1].y[:K] for d in draws])
     pv = np.stack([d[1].vx[:K] for d in draws]), np.stack([d[1].vy[:K] for d in draws])
@@ -505,7 +505,7 @@ def run_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
     ``submit(fn, arg).result()`` works), else here, with a progress bar on stderr when
     `progress`. Runs are seeded by ``(seed, run)``, so the table equals one `fly_landings`
     call's whichever way it is split (tested)."""
-    from quadmodel.studies.campaign import _progress
+    from quadmodel.studies.campaign import progress_bar
 
     ids = _run_ids(runs)
     if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
@@ -513,7 +513,7 @@ def run_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
     setup = LandingSetup() if setup is None else setup
     parts = [dict(setup=setup, runs=ids[i:i + chunk], seed=seed, params=params)
              for i in range(0, ids.size, chunk)]
-    bar = _progress(ids.size, f"landings at {setup.speed:g} m/s") if progress else None
+    bar = progress_bar(ids.size, f"landings at {setup.speed:g} m/s") if progress else None
     tables = []
     futures = [executor.submit(_fly_chunk, kw) for kw in parts] if executor else None
     for j, kw in enumerate(parts):

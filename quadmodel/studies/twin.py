@@ -111,7 +111,7 @@ def fold_masks(cells: pd.DataFrame, fold: str) -> tuple[pd.Series, pd.Series]:
 
 
 def _hover_means(p: Parameters, seeds) -> pd.Series:
-    flights = calibrate._fly(p, seeds)
+    flights = calibrate.fly_hovers(p, seeds)
     return flights.groupby(["controller", "axis", "metric"])["value"].mean()
 
 
