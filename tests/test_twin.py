@@ -37,7 +37,7 @@ def _plant(i: int, scale: dict, **fields) -> pd.DataFrame:
     return cells.assign(plant=i, drag_lin=float(i), **fields)
 
 
-def test_the_folds_fit_and_judge_the_cells_the_issue_declares():
+def test_the_folds_fit_and_judge_the_declared_cells():
     cells = _keys()
     assert len(cells) == 62
     counts = {f: tuple(int(m.sum()) for m in twin.fold_masks(cells, f)) for f in twin.FOLDS}
