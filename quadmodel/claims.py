@@ -583,6 +583,29 @@ def _ch16_goal(key: str) -> Callable[[Parameters], Computed]:
     return compute
 
 
+#: The flight twin's goal across controllers (issue 18; no printed value exists): the share
+#: of the reachable held-out cells met, replicate mean, fitted on one controller's flights
+#: and judged on the other's.
+TWIN_CROSS_GOAL = 2.0 / 3.0
+
+
+def _twin_cross_controller(p: Parameters) -> Computed:
+    """How far the flight twin's cross-controller folds (``pid-lq``, ``lq-pid`` of
+    `quadmodel.studies.twin`) fall short of `TWIN_CROSS_GOAL`: ``max(0, goal - within_mean
+    / reachable)`` each, from the committed folds (`validate --recompute`); the input
+    tolerance is half the replicate range over the reachable cells. The folds are of the
+    report's parameters: for others none is computed (they take about 25 minutes)."""
+    from quadmodel.studies import twin
+
+    if p != Parameters():
+        return Computed([])
+    folds = {r.fold: r for r in twin.load_results()}
+    picked = [folds["pid-lq"], folds["lq-pid"]]
+    short = [max(0.0, TWIN_CROSS_GOAL - r.within_mean / r.reachable) for r in picked]
+    spread = [0.5 * (r.within_range[1] - r.within_range[0]) / r.reachable for r in picked]
+    return Computed(short, spread)
+
+
 COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
     **_flight_entries(),
     "table-A.1-delta-mass": _delta_mass,
@@ -607,6 +630,7 @@ COMPUTE: dict[str, Callable[[Parameters], Computed]] = {
     "ch-16-landings-0.3": _ch16_goal("0.3"),
     "ch-16-landings-0.5": _ch16_goal("0.5"),
     "ch-16-take-off": _ch16_goal("take-off"),
+    "twin-cross-controller": _twin_cross_controller,
     "eq-11.30-poles": _discrete_poles_entry,
     "eq-11.24-rank": _rank(0),
     "eq-11.29-rank": _rank(1),

@@ -256,3 +256,19 @@ def test_a_damaged_ensemble_is_refused_with_the_command_that_regenerates_it(tmp_
     bad.write_text("# header\nloss,delta\n1,0\n")
     with pytest.raises(twin.TwinError, match="validate --recompute"):
         twin.load_ensemble(bad)
+
+
+def test_the_scorecard_judges_the_folds_that_validate_prints(run_cli):
+    from quadmodel import claims
+
+    doc = json.loads(run_cli("validate", "--json").stdout)
+    folds = {f["fold"]: f for f in doc["folds"]}
+    computed = claims.COMPUTE["twin-cross-controller"](Parameters())
+    for value, spread, fold in zip(computed.value, computed.input_tolerance,
+                                   ("pid-lq", "lq-pid")):
+        f = folds[fold]
+        assert value == pytest.approx(max(0.0, 2 / 3 - f["within_mean"] / f["reachable"]))
+        assert spread == pytest.approx((f["within_range"][1] - f["within_range"][0])
+                                       / 2 / f["reachable"])
+    # The folds are of the report's parameters: for others the scorecard computes none.
+    assert claims.COMPUTE["twin-cross-controller"](Parameters().replace(m=0.5)).value == []
