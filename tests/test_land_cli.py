@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from quadmodel.model.parameters import Parameters
 from quadmodel.studies import calibrate
 from quadmodel.studies import landing_campaign as lc
 
@@ -140,3 +141,17 @@ def test_the_old_module_entry_point_points_to_the_command():
     assert done.stderr == ("error: the calibration is a command now: python -m quadmodel "
                            "calibrate [OUT] (--help for its options)\n")
     assert not (REPO / "--help").exists()
+
+
+@pytest.mark.parametrize("assignment", ["vicon_variance=0.001", "dropout_rate=0.5",
+                                        "dropout_duration=0.2"])
+def test_sensing_the_landings_would_ignore_is_refused(run_cli, assignment):
+    done = run_cli("land", "--one", "--set", assignment)
+    assert done.returncode != 0
+    assert assignment.split("=")[0] in done.stderr and "drop the --set" in done.stderr
+    assert done.stdout == ""
+
+
+def test_the_flights_own_vicon_variance_is_not_refused():
+    p = lc.flight_parameters(Parameters().replace(vicon_variance=lc.FLIGHT_VICON_VARIANCE))
+    assert p.vicon_variance == lc.FLIGHT_VICON_VARIANCE

@@ -67,7 +67,7 @@ from quadmodel.simulation.surface import (LIFT_OFF, Surface, body_axes, earth_ve
                                           rest_on_pad)
 
 __all__ = ["LandingCampaignError", "MIN_SPEED", "MAX_SPEED", "TASKS", "CONTROLLERS", "START_OFFSET", "MASS_SPREAD",
-           "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns", "flight_parameters",
+           "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns", "FIXED_SENSING", "flight_parameters",
            "straight_window", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
            "summary", "figure_landing", "worker_pool"]
 
@@ -155,12 +155,30 @@ class LandingRuns:
         return landing.success_rate(int(self.table["success"].sum()), len(self.table))
 
 
+#: Sensing the landings fix: the flights' Vicon precision (ch. 1.3) and the dropout model of
+#: `simulate.Dropouts` (its illustrative default rate and length), whatever the parameters
+#: say; `flight_parameters` refuses parameters that set these fields otherwise, rather than
+#: fly something else than asked.
+FIXED_SENSING = ("vicon_variance", "dropout_rate", "dropout_duration")
+
+
 def flight_parameters(params: Parameters | None = None) -> Parameters:
     """The plant the landings fly: `params` (default: the calibrated plant of
-    `calibrate.load_calibrated`) at the flights' Vicon variance."""
+    `calibrate.load_calibrated`) at the flights' Vicon variance. Parameters whose
+    `FIXED_SENSING` fields differ from ``Parameters()`` (other than the flights' variance
+    itself) are refused: the landings would ignore them."""
     p = load_calibrated() if params is None else params
     if not isinstance(p, Parameters):
         raise LandingCampaignError(f"params must be Parameters, got {type(p).__name__}")
+    defaults = Parameters()
+    changed = [k for k in FIXED_SENSING if getattr(p, k) != getattr(defaults, k)
+               and not (k == "vicon_variance" and p.vicon_variance == FLIGHT_VICON_VARIANCE)]
+    if changed:
+        raise LandingCampaignError(
+            f"{', '.join(changed)}: the landings fly ch. 1.3's Vicon precision (variance "
+            f"{FLIGHT_VICON_VARIANCE:.3g}) and their own dropouts ({Dropouts.rate:g}/s of "
+            f"{1000 * Dropouts.mean_duration:g} ms), not these fields; other sensing is not "
+            "modelled in the landing study yet: drop the --set")
     return p.replace(vicon_variance=FLIGHT_VICON_VARIANCE)
 
 
