@@ -232,7 +232,7 @@ def test_cli_export_writes_nothing_for_an_unstable_design(tmp_path, run_cli):
 # --- messages of the root searches --------------------------------------------------------
 
 def test_no_mass_for_the_margin_is_a_sentence_about_the_input():
-    with pytest.raises(calibration.CalibrationError, match=r"no mass in 0.05-5 kg gives Fig. "
+    with pytest.raises(calibration.InferenceError, match=r"no mass in 0.05-5 kg gives Fig. "
                        r"8.8's 12.8 deg phase margin of F_z -> z \(ZOH at T = 0.05 s\)"):
         calibration.mass_from_margin(np.log(calibration.V3_POLE[0]) / 0.05, 0.05)
 
@@ -244,6 +244,6 @@ def test_infer_mass_survives_a_sample_time_where_the_margin_has_no_mass():
 
 
 def test_an_unreachable_thrust_slope_is_a_sentence_about_the_polynomial():
-    with pytest.raises(calibration.CalibrationError, match=r"no stick in \[10, 100\] whose "
+    with pytest.raises(calibration.InferenceError, match=r"no stick in \[10, 100\] whose "
                        r"slope is Table A.2's"):
         calibration.mass_from_hover_slope(Parameters().replace(c1=-0.5))

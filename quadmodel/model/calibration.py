@@ -26,11 +26,11 @@ from quadmodel.errors import QuadmodelError
 from quadmodel.model import forces, linear
 from quadmodel.model.parameters import Parameters
 
-__all__ = ["CalibrationError", "MARGIN_MASSES", "V3_POLE", "PHASE_MARGIN", "K_Z", "K_V3", "Q1E_Z", "vertical_channel", "v3_pole",
+__all__ = ["InferenceError", "MARGIN_MASSES", "V3_POLE", "PHASE_MARGIN", "K_Z", "K_V3", "Q1E_Z", "vertical_channel", "v3_pole",
            "vertical_phase_margin", "vertical_lq_gains", "MassEstimate", "mass_from_margin",
            "mass_from_z_row", "mass_from_hover_slope", "infer_mass", "feasible_masses"]
 
-class CalibrationError(QuadmodelError):
+class InferenceError(QuadmodelError):
     """A printed number that no value in the searched range reproduces."""
 
 
@@ -117,14 +117,14 @@ MARGIN_MASSES = (0.05, 5.0)
 
 def mass_from_margin(inflow_per_mass: float, T: float | None = None) -> float:
     """The ``m`` whose ``F_z -> z`` phase margin is 12.8 deg (continuous, or ZOH at `T`).
-    Raises `CalibrationError` when no mass in `MARGIN_MASSES` gives it."""
+    Raises `InferenceError` when no mass in `MARGIN_MASSES` gives it."""
     def excess(m: float) -> float:
         return vertical_phase_margin(m, inflow_per_mass, T) - PHASE_MARGIN[0]
 
     lo, hi = MARGIN_MASSES
     if not excess(lo) * excess(hi) < 0:
         where = "continuous" if not T else f"ZOH at T = {T:g} s"
-        raise CalibrationError(
+        raise InferenceError(
             f"no mass in {lo:g}-{hi:g} kg gives Fig. 8.8's {PHASE_MARGIN[0]:g} deg phase "
             f"margin of F_z -> z ({where}) with I_f/m = {inflow_per_mass:.4g} 1/s: the "
             f"margin runs from {excess(lo) + PHASE_MARGIN[0]:.3g} to "
@@ -155,7 +155,7 @@ def mass_from_hover_slope(p: Parameters | None = None) -> np.ndarray:
             return -forces.thrust_slope(S, p) - slope
 
         if not excess(10.0) * excess(100.0) < 0:
-            raise CalibrationError(
+            raise InferenceError(
                 f"the thrust polynomial (c0-c3, eq. A.4) has no stick in [10, 100] whose "
                 f"slope is Table A.2's {slope:.4g} N per unit (it gives "
                 f"{-forces.thrust_slope(10.0, p):.4g} to {-forces.thrust_slope(100.0, p):.4g}"
@@ -183,7 +183,7 @@ def infer_mass(T: float, margin_discrete: bool = False) -> MassEstimate:
         # nan (no mass reproduces it), not the end of the fit.
         try:
             return mass_from_margin(a_pole, T_margin)
-        except CalibrationError:
+        except InferenceError:
             return float("nan")
 
     m_from = {

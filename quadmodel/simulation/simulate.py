@@ -66,8 +66,9 @@ INPUT_NAMES = ("S_phi", "S_theta", "S_col", "S_psi")
 NOISE_CHUNK = 256
 
 
-class SimulationError(nonlinear.SimulationError):
-    """Arguments a closed-loop simulation cannot use (shapes, values, controllers)."""
+#: Arguments a simulation cannot use (shapes, values, controllers, step sizes): one error for
+#: the plant's integration and the closed loop alike.
+SimulationError = nonlinear.SimulationError
 
 
 class StackedParameters:
