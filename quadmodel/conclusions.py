@@ -80,7 +80,7 @@ def deviates_markdown(rows: list[Row]) -> str:
 
 def inconsistent_markdown(rows: list[Row]) -> str:
     """The entries a computed demonstration shows no plant can reach (verdict
-    ``inconsistent``), each with its demonstration, grouped by chapter source."""
+    ``inconsistent``), each with its source and demonstration."""
     bad = [r for r in rows if r.verdict == "inconsistent"]
     if not bad:
         return "No printed value is shown to be out of every plant's reach."

@@ -134,7 +134,7 @@ def evaluate(entry: dict, p: Parameters, result: Computed | None = None) -> Row:
             err = np.abs(pub - com)
         verdict = _verdict(err, tol + extra, magnitude)
         max_error = float(np.max(err))
-    reason = getattr(result, "inconsistent", "")
+    reason = result.inconsistent
     if verdict == "deviates" and reason:
         verdict = "inconsistent"
     return Row(**base, computed=result.value, input_tolerance=result.input_tolerance,

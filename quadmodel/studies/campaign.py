@@ -315,24 +315,31 @@ def table_14_1(campaign: Campaign, signal: str = "true", tests: Sequence[int] = 
     return pd.DataFrame(rows)
 
 
-def step_table(campaign: Campaign, signal: str = "true", final: str = "reference"
-               ) -> pd.DataFrame:
+def step_table(campaign: Campaign, signal: str = "true", final: str = "reference", *,
+               settling: float = 0.02, smooth: float = 0.0) -> pd.DataFrame:
     """Tables 14.2 (PID) and 14.3 (LQ): rise time [s], overshoot [%] and 2 % settling time
     [s] of the positive (30 s) and negative (45 s) steps of Tests 3-5. One row per
     (controller, axis, direction); `settled` False means still outside the 2 % band at the
     end of the 15-s window (settling time NaN; the report prints such a case as "8+ s").
-    `final`: measure to the new reference (default) or to the window's last sample."""
+    `final`: measure to the new reference (default) or to the window's last sample.
+    `settling`: another band (a fraction of the step); `smooth` > 0: measured off a centred
+    moving average of that many seconds of the position (a reading off smoothed data)."""
+    if not smooth >= 0:
+        raise ScenarioError(f"smooth is a window in seconds >= 0, got {smooth!r}")
     rows = []
     for (n, c), run in campaign.runs.items():
         test = campaign.tests[n]
         if test.axis is None:
             continue
         pos = run.position(signal)[:, test.axis]
+        if smooth > 0:
+            window = max(1, int(round(smooth / float(run.t[1] - run.t[0]))))
+            pos = pd.Series(pos).rolling(window, center=True, min_periods=1).mean().to_numpy()
         for direction, t0, t1 in (("positive", 30.0, 45.0), ("negative", 45.0, 60.0)):
             k = int(np.searchsorted(run.t, t0 - 1e-9))
             target = test.reference(t0)[test.axis]
             m = metrics.step_metrics(run.t, pos, t_step=t0, t_end=t1, y0=pos[k],
-                                     yfinal=step_target(final, target))
+                                     yfinal=step_target(final, target), settling=settling)
             rows.append(dict(table="14.2" if c == "PID" else "14.3", test=n, controller=c,
                              axis=AXES[test.axis], direction=direction,
                              rise_time=m.rise_time, overshoot=m.overshoot,

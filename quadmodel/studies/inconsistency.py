@@ -37,15 +37,14 @@ import pandas as pd
 from quadmodel import published
 from quadmodel.errors import QuadmodelError
 from quadmodel.model.parameters import Parameters
-from quadmodel.simulation import metrics
 from quadmodel.studies import calibrate
-from quadmodel.studies.campaign import CONTROLLERS, step_target
+from quadmodel.studies.campaign import CONTROLLERS, step_table
 
 __all__ = ["InconsistencyError", "SETTLING_BAND", "STEP_WINDOW", "STEP_SIZES", "LAG_TAUS",
            "LAG_DELAYS", "OvershootFloor", "z_overshoot_floor", "settling_band",
            "settling_times", "unreachable"]
 
-#: The settling band of Tables 14.2 and 14.3: a fraction of the step (metrics.step_metrics).
+#: The settling band of Tables 14.2 and 14.3: a fraction of the step (campaign.step_table).
 SETTLING_BAND = 0.02
 #: Each step of Tests 3-5 is measured until the next event, 15 s later [s].
 STEP_WINDOW = 15.0
@@ -145,27 +144,13 @@ def settling_times(p: Parameters, bands=(0.02, 0.05, 0.10), seeds=(0, 1, 2, 3),
     direction), a column per band, and the flown value."""
     from quadmodel.studies import validation
 
-    if not smooth >= 0:
-        raise InconsistencyError(f"smooth is a window in seconds >= 0, got {smooth!r}")
     rows = []
     for s, campaign in zip(seeds, validation.fly(p, seeds, tests=(3, 4, 5))):
-        for (n, c), run in campaign.runs.items():
-            test = campaign.tests[n]
-            pos = run.position("true")[:, test.axis]
-            if smooth > 0:
-                window = max(1, int(round(smooth / float(run.t[1] - run.t[0]))))
-                pos = pd.Series(pos).rolling(window, center=True, min_periods=1).mean()
-                pos = pos.to_numpy()
-            for direction, t0 in (("positive", 30.0), ("negative", 45.0)):
-                k = int(np.searchsorted(run.t, t0 - 1e-9))
-                target = step_target("reference", test.reference(t0)[test.axis])
-                for band in bands:
-                    m = metrics.step_metrics(run.t, pos, t_step=t0, t_end=t0 + STEP_WINDOW,
-                                             y0=pos[k], yfinal=target, settling=band)
-                    rows.append(dict(controller=c, axis=calibrate.AXES[test.axis],
-                                     direction=direction, band=band, seed=s,
-                                     settling=m.settling_time if m.settled else np.inf))
-    table = (pd.DataFrame(rows).groupby(["controller", "axis", "direction", "band"])
+        for band in bands:
+            steps = step_table(campaign, settling=band, smooth=smooth)
+            rows.append(steps.assign(band=band, seed=s, settling=steps["settling_time"]
+                                     .where(steps["settled"], np.inf)))
+    table = (pd.concat(rows).groupby(["controller", "axis", "direction", "band"])
              ["settling"].median().unstack("band"))
     table["flown"] = [published.flight_value("14.2" if c == "PID" else "14.3", c, a,
                                              "settling_time", d)
