@@ -9,8 +9,8 @@ import pytest
 from quadmodel import published
 from quadmodel.claims import COMPUTE, flight_entry_id
 from quadmodel.errors import QuadmodelError
-from quadmodel.studies import calibrate
 from quadmodel.simulation.scenarios import CONTROLLERS
+from quadmodel.studies import calibrate
 
 TRUTH = dict(sigma=(0.03, 0.045, 0.05), tau=(1.0, 1.0, 0.5), delay=6)
 TAUS = (0.25, 0.5, 1.0, 4.0)            # the test's grid: the truth's correlation times on it

@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from quadmodel.simulation.scenarios import FlightRun, ScenarioError
 from quadmodel.studies import campaign
 from quadmodel.studies.campaign import Campaign, StickDeadZone
-from quadmodel.simulation.scenarios import FlightRun, ScenarioError
 
 
 def test_flight_test_references_follow_appendix_a4():

@@ -13,8 +13,8 @@ from quadmodel.__main__ import main
 from quadmodel.model import ground_effect
 from quadmodel.model.parameters import Parameters
 from quadmodel.simulation import landing
-from quadmodel.studies import landing_campaign as lc
 from quadmodel.simulation.surface import Surface
+from quadmodel.studies import landing_campaign as lc
 
 SHORT = lc.LandingSetup(duration=4.0)
 

@@ -20,8 +20,8 @@ from quadmodel.control.lq_controller import LQController
 from quadmodel.model import forces, linear, nonlinear
 from quadmodel.model.parameters import Parameters, parse_assignments, with_overrides
 from quadmodel.simulation import platform, scenarios
-from quadmodel.studies import campaign
 from quadmodel.simulation.simulate import MixedBatch, SimulationError, simulate
+from quadmodel.studies import campaign
 
 T = 0.02
 P = Parameters().replace(T=T, pid_cutoff_hz=10.0)

@@ -58,17 +58,17 @@ from quadmodel.errors import QuadmodelError
 from quadmodel.model import ground_effect
 from quadmodel.model.parameters import ParameterError, Parameters, finite_number
 from quadmodel.simulation import disturbances, estimators, landing
-from quadmodel.studies.calibrate import load_calibrated
-from quadmodel.studies.campaign import FLIGHT_VICON_VARIANCE
 from quadmodel.simulation.platform import AREA, random_path
 from quadmodel.simulation.scenarios import make_controllers
 from quadmodel.simulation.simulate import NOISE_CHUNK, Dropouts, StackedParameters
 from quadmodel.simulation.surface import (LIFT_OFF, Surface, body_axes, earth_velocity,
                                           rest_on_pad)
+from quadmodel.studies.calibrate import load_calibrated
+from quadmodel.studies.campaign import FLIGHT_VICON_VARIANCE
 
-__all__ = ["LandingCampaignError", "MIN_SPEED", "MAX_SPEED", "TASKS", "CONTROLLERS", "START_OFFSET", "MASS_SPREAD",
-           "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns", "FIXED_SENSING", "flight_parameters",
-           "straight_window", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
+__all__ = ["LandingCampaignError", "MIN_SPEED", "MAX_SPEED", "TASKS", "CONTROLLERS",
+           "START_OFFSET", "MASS_SPREAD", "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns",
+           "FIXED_SENSING", "flight_parameters", "straight_window", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
            "summary", "figure_landing", "worker_pool"]
 
 #: What a run flies: a landing from tracking flight, or a take-off from the pad.

@@ -18,7 +18,7 @@ import pandas as pd
 from quadmodel.simulation import landing
 from quadmodel.studies.calibrate import load_calibrated
 from quadmodel.studies.landing_campaign import (CONTROLLERS, SPEEDS, LandingCampaignError,
-                                                   LandingRuns, LandingSetup, run_landings)
+                                                LandingRuns, LandingSetup, run_landings)
 
 __all__ = ["CAMPAIGNS", "TURBULENCE_CAMPAIGNS", "campaign_tables", "write_campaigns",
            "read_campaigns", "campaign_runs", "ROUNDING_ATOL", "MAX_CHANGED_RUNS", "EDGE",

@@ -36,10 +36,10 @@ from quadmodel import published
 from quadmodel.control import lq
 from quadmodel.model.parameters import Parameters
 from quadmodel.simulation import platform
-from quadmodel.studies.campaign import (FLIGHT_VICON_VARIANCE, Campaign, flight_tests,
-                                           run_index, side_by_side, sine_table, step_table,
-                                           table_14_4)
 from quadmodel.simulation.scenarios import CONTROLLERS, FlightRun, make_controllers, run_batch
+from quadmodel.studies.campaign import (FLIGHT_VICON_VARIANCE, Campaign, flight_tests,
+                                        run_index, side_by_side, sine_table, step_table,
+                                        table_14_4)
 
 __all__ = ["TESTS", "SEEDS", "SEED", "HELD_OUT_TABLES", "fly", "held_out", "cell_key",
            "within_tolerance", "ablation_plants", "ablation", "PID_POSITION_GAINS",
