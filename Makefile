@@ -119,7 +119,7 @@ data: venv
 	$(PY) -m quadmodel.identification.synthetic data/synthetic
 
 # Computed output, committed: the plant additions fitted to Table 14.1, then the flight twin's
-# grid and folds on them (deterministic; the twin ~9 min on 2 cores).
+# grid, folds and ensemble on them (deterministic; the twin ~15 min on 2 cores).
 CAL_WORKERS ?= $(shell nproc 2>/dev/null || echo 2)
 .PHONY: calibrate
 calibrate: venv

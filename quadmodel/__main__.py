@@ -459,7 +459,7 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("--json", action="store_true", help="print one strict JSON object")
     val.add_argument("--recompute", action="store_true",
                      help="fly the grid, the replicates and the ensemble again and rewrite "
-                          "the committed results (about 25 minutes on 2 cores)")
+                          "the committed results (about 15 minutes on 2 cores)")
     val.add_argument("--workers", type=_whole("--workers", 1, 64, "2"),
                      help="with --recompute: fly the grid's plants on N local processes")
     val.set_defaults(func=_cmd_validate)

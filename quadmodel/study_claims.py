@@ -157,7 +157,7 @@ def _twin_cross_controller(p: Parameters) -> Computed:
     `quadmodel.studies.twin`) fall short of `TWIN_CROSS_GOAL`: ``max(0, goal - within_mean
     / reachable)`` each, from the committed folds (`validate --recompute`); the input
     tolerance is half the replicate range over the reachable cells. The folds are of the
-    report's parameters: for others none is computed (they take about 25 minutes)."""
+    report's parameters: for others none is computed (they take about 15 minutes)."""
     from quadmodel.studies import twin
 
     if p != Parameters():

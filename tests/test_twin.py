@@ -111,8 +111,9 @@ def test_the_results_round_trip_through_the_files(tmp_path):
     twin.write_results(grid, [r], grid_file=tmp_path / "g.csv.gz",
                        folds_file=tmp_path / "f.json")
     assert twin.load_results(tmp_path / "f.json") == [r]
-    back = pd.read_csv(tmp_path / "g.csv.gz", keep_default_na=False)
+    back = twin.load_grid(tmp_path / "g.csv.gz")
     assert len(back) == 62 and back["within"].sum() == grid["within"].sum()
+    assert back["direction"].tolist() == grid["direction"].tolist()
 
 
 @pytest.mark.slow

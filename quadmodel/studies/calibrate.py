@@ -92,13 +92,13 @@ from quadmodel import published
 from quadmodel.errors import QuadmodelError
 from quadmodel.model.parameters import Parameters
 from quadmodel.simulation import metrics
-from quadmodel.studies.campaign import FLIGHT_VICON_VARIANCE, flight_tests
 from quadmodel.simulation.scenarios import CONTROLLERS, make_controllers, run_batch
+from quadmodel.studies.campaign import FLIGHT_VICON_VARIANCE, flight_tests
 
 __all__ = ["CALIBRATED", "AXES", "FITTED", "SIGMA_UNIT", "TAU_GRID", "DELAY_GRID", "SEEDS",
            "SEED", "CHI2_95", "H_LOG", "XTOL", "MAX_STEP", "MAX_ITER",
            "CalibrationError", "Fit", "targets", "hover_errors", "hover_statistics", "run_ids",
-           "fly_hovers",
+           "fly_hovers", "fit_intensity",
            "response_surface", "fit_surface", "refine", "profile", "fit", "write",
            "load_fit", "load_calibrated", "calibrated_cells", "printed_design_parameters"]
 
@@ -244,6 +244,26 @@ def _surface_means(surface: pd.DataFrame) -> pd.DataFrame:
     return surface.groupby(["delay", "axis", "controller", "metric", "tau"])["value"].mean()
 
 
+def fit_intensity(floor: np.ndarray, unit: np.ndarray, flown: np.ndarray
+                  ) -> tuple[float, float]:
+    """Step 2's law for one axis (module docstring): the intensity sigma [N] whose
+    statistics ``sqrt(floor^2 + (sigma / SIGMA_UNIT)^2 (unit^2 - floor^2))`` best meet the
+    `flown` cells in log least squares, given the same cells without disturbance (`floor`)
+    and at `SIGMA_UNIT` (`unit`); returns ``(sigma, cost)``, the cost the sum of squared
+    log residuals."""
+    target = np.log(np.asarray(flown, dtype=float))
+    f2 = np.asarray(floor, dtype=float) ** 2
+    u2 = np.asarray(unit, dtype=float) ** 2
+    e2 = np.maximum(u2 - f2, 1e-12 * u2)
+
+    def res(ls):
+        return 0.5 * np.log(f2 + np.exp(2 * (ls[0] - math.log(SIGMA_UNIT))) * e2) - target
+
+    x0 = math.log(SIGMA_UNIT) + float(np.mean(target - 0.5 * np.log(u2)))
+    r = least_squares(res, [x0])
+    return float(np.exp(r.x[0])), 2 * float(r.cost)
+
+
 def _grid_costs(surface: pd.DataFrame, flown: pd.DataFrame, means=None) -> pd.DataFrame:
     # Per (axis, delay, grid tau): the best intensity and the cost (sum of squared log
     # residuals of the axis's 4 cells) under the floor-plus-scale model of step 2.
@@ -253,20 +273,11 @@ def _grid_costs(surface: pd.DataFrame, flown: pd.DataFrame, means=None) -> pd.Da
         for a in AXES:
             cells = flown[flown["axis"] == a]
             keys = list(zip(cells["controller"], cells["metric"]))
-            target = np.log(cells["flown"].to_numpy())
-            f2 = np.array([means.loc[(d, a, c, m, 0.0)] for c, m in keys]) ** 2
+            floor = np.array([means.loc[(d, a, c, m, 0.0)] for c, m in keys])
             for t in sorted(x for x in surface["tau"].unique() if x > 0):
-                u2 = np.array([means.loc[(d, a, c, m, t)] for c, m in keys]) ** 2
-                e2 = np.maximum(u2 - f2, 1e-12 * u2)
-
-                def res(ls, f2=f2, e2=e2, target=target):
-                    return 0.5 * np.log(f2 + np.exp(2 * (ls[0] - math.log(SIGMA_UNIT))) * e2
-                                        ) - target
-
-                x0 = math.log(SIGMA_UNIT) + float(np.mean(target - 0.5 * np.log(u2)))
-                r = least_squares(res, [x0])
-                rows.append(dict(axis=a, delay=int(d), tau=float(t),
-                                 sigma=float(np.exp(r.x[0])), cost=2 * float(r.cost)))
+                unit = np.array([means.loc[(d, a, c, m, t)] for c, m in keys])
+                sigma, cost = fit_intensity(floor, unit, cells["flown"].to_numpy())
+                rows.append(dict(axis=a, delay=int(d), tau=float(t), sigma=sigma, cost=cost))
     return pd.DataFrame(rows)
 
 

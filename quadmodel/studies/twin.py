@@ -49,7 +49,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.optimize import minimize_scalar
 
 from quadmodel.errors import QuadmodelError
 from quadmodel.model.parameters import Parameters
@@ -59,10 +58,10 @@ __all__ = ["TwinError", "FOLDS", "CAP", "GRID", "REPLICATES", "TABLE_14_1_TOLERA
            "fit_labels", "fold_masks", "refit_disturbances", "plant_cells", "grid_point",
            "grid_cells", "loss", "FoldResult", "fold_result", "folds", "ABLATION",
            "ablation", "fold_plant", "GRID_FILE", "FOLDS_FILE", "write_results",
-           "load_results", "load_ablation", "ENSEMBLE_BOX", "ENSEMBLE_CANDIDATES",
-           "ENSEMBLE_SEED", "ENSEMBLE_K", "ensemble_candidates", "loss_noise",
-           "select_ensemble", "ENSEMBLE_FILE", "write_ensemble", "load_ensemble_table",
-           "load_ensemble"]
+           "load_grid", "load_results", "load_ablation", "ENSEMBLE_BOX",
+           "ENSEMBLE_CANDIDATES", "ENSEMBLE_SEED", "ENSEMBLE_K", "ensemble_candidates",
+           "loss_noise", "select_ensemble", "ENSEMBLE_FILE", "write_ensemble",
+           "load_ensemble_table", "load_ensemble"]
 
 #: fold -> (tables and controllers fitted, tables and controllers judged), as
 #: ``(table, controller)`` pairs; "*" is any controller.
@@ -117,7 +116,8 @@ def _hover_means(p: Parameters, seeds) -> pd.Series:
 
 def refit_disturbances(p: Parameters, seeds=calibrate.SEEDS) -> Parameters:
     """`p` with its x, y, z disturbance intensities [N] re-fitted to Table 14.1 for its own
-    physics, correlation times and delay (the module docstring's law; two hovers)."""
+    physics, correlation times and delay: the calibration's law (`calibrate.fit_intensity`)
+    on two hovers of `p`, without disturbance and at `calibrate.SIGMA_UNIT`."""
     flown = calibrate.targets().set_index(["controller", "axis", "metric"])["flown"]
     sig = {f"dist_sigma_{a}": 0.0 for a in calibrate.AXES}
     floor = _hover_means(p.replace(**sig), seeds)
@@ -126,14 +126,7 @@ def refit_disturbances(p: Parameters, seeds=calibrate.SEEDS) -> Parameters:
     for a in calibrate.AXES:
         rows = [k for k in flown.index if k[1] == a]
         f, u, y = (np.array([s[k] for k in rows]) for s in (floor, unit, flown))
-        gain = np.maximum(u ** 2 - f ** 2, 1e-12)
-
-        def cost(log_ratio):
-            model = np.sqrt(f ** 2 + np.exp(2 * log_ratio) * gain)
-            return float(np.sum(np.log(model / y) ** 2))
-        best = minimize_scalar(cost, bounds=(np.log(1e-3), np.log(50.0)), method="bounded",
-                               options={"xatol": 1e-4})
-        fitted[f"dist_sigma_{a}"] = float(calibrate.SIGMA_UNIT * np.exp(best.x))
+        fitted[f"dist_sigma_{a}"] = calibrate.fit_intensity(f, u, y)[0]
     return p.replace(**fitted)
 
 
@@ -215,8 +208,16 @@ class FoldResult:
     loss: float
 
 
-def _plant_of(row: pd.Series, base: Parameters, names) -> Parameters:
-    return base.replace(**{k: float(row[k]) for k in names})
+def _fields(columns) -> list[str]:
+    # The columns that are plant parameters: a grid point's physics and fitted intensities.
+    return [c for c in columns if c in Parameters.__dataclass_fields__]
+
+
+def _admissible(cells: pd.DataFrame) -> tuple[pd.Series, pd.Index]:
+    """Table 14.1 cells within tolerance per plant of `cells`, and the admissible plants:
+    those within one cell of the best plant's count."""
+    t141 = cells[cells["table"] == "14.1"].groupby("plant")["within"].sum()
+    return t141, t141[t141 >= t141.max() - 1].index
 
 
 def fold_result(cells: pd.DataFrame, fold: str, base: Parameters | None = None,
@@ -231,24 +232,22 @@ def fold_result(cells: pd.DataFrame, fold: str, base: Parameters | None = None,
     fit_keys = set(map(tuple, one.loc[fit_mask, _KEYS].to_numpy()))
     judged_keys = set(map(tuple, one.loc[judged_mask, _KEYS].to_numpy()))
     key = pd.Series(list(map(tuple, cells[_KEYS].to_numpy())), cells.index)
-    # Admissible: a plant that meets Table 14.1 within one cell of the grid's best. The
-    # fold's plant is the admissible plant of least loss; a judged cell is reachable when
-    # some admissible plant meets it.
-    t141 = cells[cells["table"] == "14.1"].groupby("plant")["within"].sum()
-    admissible = t141[t141 >= t141.max() - 1].index
+    # The fold's plant is the admissible plant of least loss; a judged cell is reachable
+    # when some admissible plant meets it.
+    _, admissible = _admissible(cells)
     fit_rows = cells[key.isin(fit_keys) & cells["plant"].isin(admissible)]
     losses = fit_rows.groupby("plant").apply(loss, include_groups=False)
     best = int(losses.idxmin())
-    names = [c for c in cells.columns if c in Parameters.__dataclass_fields__]
     row = cells[cells["plant"] == best].iloc[0]
-    p = _plant_of(row, base, names)
+    physics = {k: float(row[k]) for k in _fields(cells.columns)}
+    p = base.replace(**physics)
     judged = key.isin(judged_keys)
     within = int(cells[(cells["plant"] == best) & judged]["within"].sum())
     reach = cells[judged & cells["plant"].isin(admissible)].groupby(_KEYS)["within"].any()
     counts = [int(validation.held_out(p, seeds).set_index(_KEYS).loc[list(judged_keys),
                                                                      "within"].sum())
               for seeds in replicates]
-    return FoldResult(fold, {k: float(row[k]) for k in names}, len(fit_keys),
+    return FoldResult(fold, physics, len(fit_keys),
                       len(judged_keys), within, float(np.mean(counts)),
                       (min(counts), max(counts)), int(reach.sum()), float(losses[best]))
 
@@ -340,12 +339,10 @@ def select_ensemble(cells: pd.DataFrame, noise: float, k: float = ENSEMBLE_K
     held-out cells ``PID_within``, ``LQ_within``, sorted by loss."""
     if not (np.isfinite(noise) and noise > 0):
         raise TwinError(f"the loss noise must be a positive number, got {noise!r}")
-    t141 = cells[cells["table"] == "14.1"].groupby("plant")["within"].sum()
-    admissible = t141[t141 >= t141.max() - 1].index
+    t141, admissible = _admissible(cells)
     ok = cells[cells["plant"].isin(admissible)]
     losses = ok.groupby("plant").apply(loss, include_groups=False)
-    names = [c for c in cells.columns if c in Parameters.__dataclass_fields__]
-    fields = cells.groupby("plant")[names].first()
+    fields = cells.groupby("plant")[_fields(cells.columns)].first()
     held = (cells[cells["table"] != "14.1"].groupby(["plant", "controller"])["within"].sum()
             .unstack("controller"))
     table = fields.loc[losses.index].assign(
@@ -383,8 +380,7 @@ def load_ensemble_table(path=ENSEMBLE_FILE) -> pd.DataFrame:
     except (OSError, ValueError) as exc:
         raise TwinError(f"{path}: cannot read the ensemble ({exc}); regenerate it with "
                         "python -m quadmodel validate --recompute") from None
-    names = [c for c in table.columns if c in Parameters.__dataclass_fields__]
-    if table.empty or not names:
+    if table.empty or not _fields(table.columns):
         raise TwinError(f"{path}: no plants; regenerate it with python -m quadmodel "
                         "validate --recompute")
     return table
@@ -394,7 +390,7 @@ def load_ensemble(path=ENSEMBLE_FILE, base: Parameters | None = None) -> list[Pa
     """The ensemble's plants: `base` (default the calibrated plant) with each row's fields."""
     base = calibrate.load_calibrated() if base is None else base
     table = load_ensemble_table(path)
-    names = [c for c in table.columns if c in Parameters.__dataclass_fields__]
+    names = _fields(table.columns)
     return [base.replace(**{k: float(row[k]) for k in names})
             for _, row in table.iterrows()]
 
@@ -430,6 +426,16 @@ def _document(folds_file) -> dict:
     except (OSError, ValueError) as exc:
         raise TwinError(f"{folds_file}: cannot read the fold results ({exc}); regenerate "
                         "them with python -m quadmodel validate --recompute") from None
+
+
+def load_grid(grid_file=GRID_FILE) -> pd.DataFrame:
+    """The committed grid's cells (`write_results`), one row per (plant, cell) as
+    `grid_cells` gives them (an empty direction stays "", not NaN)."""
+    try:
+        return pd.read_csv(grid_file, keep_default_na=False, dtype={"direction": str})
+    except (OSError, ValueError) as exc:
+        raise TwinError(f"{grid_file}: cannot read the grid ({exc}); regenerate it with "
+                        "python -m quadmodel validate --recompute") from None
 
 
 def load_ablation(folds_file=FOLDS_FILE) -> pd.DataFrame:
