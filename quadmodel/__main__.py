@@ -336,7 +336,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 def _cmd_land(args: argparse.Namespace) -> int:
     from quadmodel.studies import landing_campaign as lc
-    from quadmodel.studies.calibrate import load_calibrated
+    from quadmodel.studies.twin import load_twin
 
     if args.one and (args.workers or args.scheduler):
         raise lc.LandingCampaignError("--one flies a single landing here; drop --workers "
@@ -353,7 +353,7 @@ def _cmd_land(args: argparse.Namespace) -> int:
                             supervised=not args.baseline, compensate=not args.no_compensation,
                             model=args.ground_effect,
                             task="take-off" if args.take_off else "land")
-    params = (with_overrides(parse_assignments(args.set), base=load_calibrated())
+    params = (with_overrides(parse_assignments(args.set), base=load_twin())
               if args.set else None)
     if args.one:
         result = lc.fly_landings(setup, [0], args.seed, params=params, record=[0])

@@ -1,6 +1,6 @@
 """The computed side of the printed claims of ch. 14-16 that the studies answer
 (`quadmodel.studies`): the flight cells of Tables 14.1-14.4 and the ch. 14.3 lags on the
-calibrated plant, ch. 15's landing attempt, the ch. 16 system's goals and the flight
+flight twin, ch. 15's landing attempt, the ch. 16 system's goals and the flight
 twin's goal. `ENTRIES` maps their ids to functions of the parameters returning
 `Computed`; `quadmodel.claims` joins them into `COMPUTE`."""
 
@@ -15,14 +15,20 @@ from quadmodel.computed import Computed
 from quadmodel.model.parameters import Parameters
 from quadmodel.published import DATA
 
-__all__ = ["flight_entry_id", "LANDING_GOALS", "LANDING_RESULTS", "TWIN_CROSS_GOAL",
+__all__ = ["HELD_OUT_FOLD", "flight_entry_id", "LANDING_GOALS", "LANDING_RESULTS", "TWIN_CROSS_GOAL",
            "ENTRIES"]
 
 
-# --- ch. 14: the calibrated plant (quadmodel.studies.calibrate) against the flights -------
-# Table 14.1 entries are the calibration's own cells (evidence "calibrated"); Tables 14.2-14.4
-# and the ch. 14.3 lags are held out (quadmodel.studies.validation; "independent"). The
-# plant is `p` with the additions of data/calibrated/table_14_1_fit.toml.
+# --- ch. 14: the flight twin (quadmodel.studies.twin) against the flights ------------------
+# Table 14.1 entries are flown on the twin, the committed default plant, fitted to every ch.
+# 14 cell (evidence "calibrated"). Each held-out cell of Tables 14.2-14.4 and the ch. 14.3
+# lags is flown on the plant of the cross-controller fold that never saw it (evidence
+# "independent"): the PID's on the ``lq-pid`` plant (fitted to Table 14.1 and the LQ's
+# cells), the LQ's on the ``pid-lq`` plant. Plants are `p` with the twin's additions.
+
+#: controller -> the fold whose plant never saw its held-out cells
+HELD_OUT_FOLD = {"PID": "lq-pid", "LQ": "pid-lq"}
+
 
 def flight_entry_id(table: str, controller: str, axis: str, metric: str,
                     direction: str = "") -> str:
@@ -34,9 +40,9 @@ def flight_entry_id(table: str, controller: str, axis: str, metric: str,
 
 @lru_cache(maxsize=4)
 def _hover_cells(p: Parameters) -> pd.DataFrame:
-    from quadmodel.studies import calibrate
+    from quadmodel.studies import calibrate, twin
 
-    return calibrate.calibrated_cells(calibrate.load_calibrated(base=p))
+    return calibrate.calibrated_cells(twin.load_twin(base=p))
 
 
 def _hover_entry(controller: str, axis: str, metric: str) -> Callable[[Parameters], Computed]:
@@ -46,20 +52,22 @@ def _hover_entry(controller: str, axis: str, metric: str) -> Callable[[Parameter
     return compute
 
 
-@lru_cache(maxsize=4)
-def _held_out_cells(p: Parameters) -> pd.DataFrame:
-    from quadmodel.studies import calibrate, validation
+@lru_cache(maxsize=8)
+def _held_out_cells(p: Parameters, fold: str) -> pd.DataFrame:
+    from quadmodel.studies import twin, validation
 
-    return validation.held_out(calibrate.load_calibrated(base=p)).set_index(
+    return validation.held_out(twin.load_twin(base=p, fold=fold)).set_index(
         ["table", "controller", "axis", "direction", "metric"])
 
 
 def _held_out_entry(key: tuple) -> Callable[[Parameters], Computed]:
     def compute(p: Parameters) -> Computed:
-        from quadmodel.studies import calibrate, inconsistency
+        from quadmodel.studies import inconsistency, twin
 
-        reason = inconsistency.unreachable(key, calibrate.load_calibrated(base=p))
-        return Computed(float(_held_out_cells(p).loc[key, "simulated"]), inconsistent=reason)
+        fold = HELD_OUT_FOLD[key[1]]
+        reason = inconsistency.unreachable(key, twin.load_twin(base=p, fold=fold))
+        return Computed(float(_held_out_cells(p, fold).loc[key, "simulated"]),
+                        inconsistent=reason)
     return compute
 
 
@@ -79,11 +87,11 @@ def _flight_entries() -> dict[str, Callable[[Parameters], Computed]]:
 def _ch15_landings(p: Parameters) -> Computed:
     """The success rate of ch. 15's attempt, LQ and PID: 1000 seeded descents each of the
     printed controller onto the moving platform without landing logic
-    (`landing_campaign.LandingSetup(supervised=False)`) on the calibrated plant; the input
+    (`landing_campaign.LandingSetup(supervised=False)`) on the flight twin; the input
     tolerance is each rate's distance to its Wilson 95 % lower bound (the Monte Carlo's
     own uncertainty)."""
     from quadmodel.studies import landing_campaign
-    from quadmodel.studies.calibrate import load_calibrated
+    from quadmodel.studies.twin import load_twin
 
     rates, spread = [], []
     for controller in ("LQ", "PID"):
@@ -91,7 +99,7 @@ def _ch15_landings(p: Parameters) -> Computed:
                                               controller=controller)
         try:
             rate = landing_campaign.run_landings(setup, 1000, 0,
-                                                 params=load_calibrated(base=p)).rate
+                                                 params=load_twin(base=p)).rate
         except landing_campaign.LandingCampaignError:
             # Parameters whose +-10 % masses cannot hover fly no landing: nothing computed
             # (an empty result, which the scorecard shows as deviating, max error None).
@@ -112,10 +120,10 @@ LANDING_RESULTS = DATA / "landing" / "campaigns.csv"
 @lru_cache(maxsize=4)      # the file at the default plant, else 3000 simulated landings
 def _ch16_rates(p: Parameters) -> dict | None:
     """`landing.SuccessRate` of each `LANDING_GOALS` key: read from `LANDING_RESULTS` at the
-    default plant, else flown (1000 runs, seed 0) on `p` calibrated; None for a plant whose
+    default plant, else flown (1000 runs, seed 0) on the twin of `p`; None for a plant whose
     mass spread cannot fly (a broken results file raises, it is not "not computed")."""
     from quadmodel.studies import landing_campaign as lc
-    from quadmodel.studies.calibrate import load_calibrated
+    from quadmodel.studies.twin import load_twin
     from quadmodel.studies.landing_results import campaign_runs
 
     keys = {"0.3": lc.LandingSetup(speed=0.3), "0.5": lc.LandingSetup(speed=0.5),
@@ -123,7 +131,7 @@ def _ch16_rates(p: Parameters) -> dict | None:
     if p == Parameters():
         return {key: campaign_runs(LANDING_RESULTS, s).rate for key, s in keys.items()}
     try:
-        return {key: lc.run_landings(s, 1000, 0, params=load_calibrated(base=p)).rate
+        return {key: lc.run_landings(s, 1000, 0, params=load_twin(base=p)).rate
                 for key, s in keys.items()}
     except lc.LandingCampaignError:
         return None

@@ -3,8 +3,8 @@ the touchdown criteria, with the ch. 15 descent without landing logic as the bas
 
 Ch. 15 could not land "due to the rather large deviations from the reference when the quad
 rotor is lowered to the height where ground effect is present". `fly_landings` flies B
-landings at once on the flight-calibrated plant (`calibrate.load_calibrated`: coloured
-disturbances and latency of Table 14.1) with, per run ``r`` of a call seeded ``seed``:
+landings at once on the flight twin (`twin.load_twin`: the calibrated plant's coloured
+disturbances with the drag, thrust gain, latency and motor lag fitted to all ch. 14 cells) with, per run ``r`` of a call seeded ``seed``:
 
 * the vehicle's Vicon noise (ch. 1.3 precision) and dropouts (`simulate.Dropouts`'
   illustrative rate, two in 40 s as Fig. 8.4 shows two in one test), seeded as `simulate`
@@ -63,8 +63,8 @@ from quadmodel.simulation.scenarios import make_controllers
 from quadmodel.simulation.simulate import NOISE_CHUNK, Dropouts, StackedParameters
 from quadmodel.simulation.surface import (LIFT_OFF, Surface, body_axes, earth_velocity,
                                           rest_on_pad)
-from quadmodel.studies.calibrate import load_calibrated
 from quadmodel.studies.campaign import FLIGHT_VICON_VARIANCE
+from quadmodel.studies.twin import load_twin
 
 __all__ = ["LandingCampaignError", "MIN_SPEED", "MAX_SPEED", "TASKS", "CONTROLLERS",
            "START_OFFSET", "MASS_SPREAD", "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns",
@@ -163,11 +163,11 @@ FIXED_SENSING = ("vicon_variance", "dropout_rate", "dropout_duration")
 
 
 def flight_parameters(params: Parameters | None = None) -> Parameters:
-    """The plant the landings fly: `params` (default: the calibrated plant of
-    `calibrate.load_calibrated`) at the flights' Vicon variance. Parameters whose
+    """The plant the landings fly: `params` (default: the flight twin of
+    `twin.load_twin`) at the flights' Vicon variance. Parameters whose
     `FIXED_SENSING` fields differ from ``Parameters()`` (other than the flights' variance
     itself) are refused: the landings would ignore them."""
-    p = load_calibrated() if params is None else params
+    p = load_twin() if params is None else params
     if not isinstance(p, Parameters):
         raise LandingCampaignError(f"params must be Parameters, got {type(p).__name__}")
     defaults = Parameters()

@@ -2,7 +2,7 @@
 ``data/landing/campaigns.csv`` and ``turbulence.csv`` that `make landing-results` writes.
 
 A campaign is a `landing_campaign.LandingSetup`'s fields (and, in `TURBULENCE_CAMPAIGNS`,
-the calibrated plant's ``ge_turbulence``), flown by `landing_campaign.run_landings`; a file
+the flight twin's ``ge_turbulence``), flown by `landing_campaign.run_landings`; a file
 holds every run of every campaign, one row each, after ``#`` header lines naming the
 command, the seed, the runs and the code version. `campaign_runs` gives a campaign's runs
 back as `landing_campaign.fly_landings` flew them.
@@ -16,9 +16,9 @@ import numpy as np
 import pandas as pd
 
 from quadmodel.simulation import landing
-from quadmodel.studies.calibrate import load_calibrated
 from quadmodel.studies.landing_campaign import (CONTROLLERS, SPEEDS, LandingCampaignError,
                                                 LandingRuns, LandingSetup, run_landings)
+from quadmodel.studies.twin import load_twin
 
 __all__ = ["CAMPAIGNS", "TURBULENCE_CAMPAIGNS", "campaign_tables", "write_campaigns",
            "read_campaigns", "campaign_runs", "ROUNDING_ATOL", "MAX_CHANGED_RUNS", "EDGE",
@@ -29,7 +29,7 @@ __all__ = ["CAMPAIGNS", "TURBULENCE_CAMPAIGNS", "campaign_tables", "write_campai
 CAMPAIGNS = (*({"speed": v} for v in SPEEDS), {"speed": 0.3, "task": "take-off"},
              *({"speed": 0.3, "supervised": False, "controller": c} for c in CONTROLLERS))
 #: Notebook 16.5.4: ch. 15's descent (LQ) and the ch. 16 system at 0.3 m/s on the
-#: calibrated plant with these near-ground turbulence strengths (`Parameters.ge_turbulence`).
+#: flight twin with these near-ground turbulence strengths (`Parameters.ge_turbulence`).
 TURBULENCE_CAMPAIGNS = tuple({"speed": 0.3, "supervised": s, "ge_turbulence": g}
                              for g in (0.0, 1.0, 3.0, 10.0) for s in (False, True))
 _KEYS = ("task", "speed", "supervised", "controller")
@@ -38,14 +38,14 @@ _KEYS = ("task", "speed", "supervised", "controller")
 def campaign_tables(runs=1000, seed: int = 0, *, executor=None, campaigns=CAMPAIGNS
                     ) -> pd.DataFrame:
     """Every run of every `campaigns` entry (`run_landings`, `runs` seeded by `seed`; an
-    entry's ``ge_turbulence`` flies the calibrated plant with it, and is then a column): one
+    entry's ``ge_turbulence`` flies the flight twin with it, and is then a column): one
     row per run, its setup's task, speed, supervised and controller first."""
     out = []
     for fields in campaigns:
         fields = dict(fields)
         extra = {"ge_turbulence": fields.pop("ge_turbulence")} if "ge_turbulence" in fields \
             else {}
-        params = load_calibrated().replace(**extra) if extra else None
+        params = load_twin().replace(**extra) if extra else None
         setup = LandingSetup(**fields)
         table = run_landings(setup, runs, seed, params=params, executor=executor).table
         out.append(table.assign(**{k: getattr(setup, k) for k in _KEYS}, **extra))

@@ -61,7 +61,7 @@ __all__ = ["TwinError", "FOLDS", "CAP", "GRID", "REPLICATES", "TABLE_14_1_TOLERA
            "load_grid", "load_results", "load_ablation", "ENSEMBLE_BOX",
            "ENSEMBLE_CANDIDATES", "ENSEMBLE_SEED", "ENSEMBLE_K", "ensemble_candidates",
            "loss_noise", "select_ensemble", "ENSEMBLE_FILE", "write_ensemble",
-           "load_ensemble_table", "load_ensemble"]
+           "load_ensemble_table", "load_ensemble", "load_twin"]
 
 #: fold -> (tables and controllers fitted, tables and controllers judged), as
 #: ``(table, controller)`` pairs; "*" is any controller.
@@ -456,3 +456,19 @@ def load_results(folds_file=FOLDS_FILE) -> list[FoldResult]:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise TwinError(f"{folds_file}: cannot read the fold results ({exc}); regenerate "
                         "them with python -m quadmodel validate --recompute") from None
+
+
+def load_twin(base: Parameters | None = None, fold: str = "all",
+              folds_file=FOLDS_FILE) -> Parameters:
+    """The flight twin: `base` (default `Parameters()`) with the calibrated additions
+    (`calibrate.load_calibrated`) and the physics and refitted disturbances of `fold`'s
+    committed plant. With ``fold="all"`` (fitted to all 62 cells) it is the committed
+    default plant of every study beyond the report (landing, LQG); ``pid-lq`` and
+    ``lq-pid`` give the plants that never saw the other controller's flights."""
+    if fold not in FOLDS:
+        raise TwinError(f"fold must be one of {list(FOLDS)}, got {fold!r}")
+    results = {r.fold: r for r in load_results(folds_file)}
+    if fold not in results:
+        raise TwinError(f"{folds_file}: no result for fold {fold!r}; regenerate the folds "
+                        "with python -m quadmodel validate --recompute")
+    return fold_plant(results[fold], calibrate.load_calibrated(base=base))
