@@ -244,7 +244,8 @@ def _recompute_twin(args: argparse.Namespace) -> None:
     """Fly the twin's grid, folds, ablation and ensemble and write the committed files."""
     from quadmodel.studies import twin
 
-    for path in (twin.GRID_FILE, twin.FOLDS_FILE, twin.ENSEMBLE_FILE):
+    for path in (twin.GRID_FILE, twin.FOLDS_FILE, twin.ENSEMBLE_FILE,
+                 twin.ENSEMBLE_CELLS_FILE):
         files.check_output(path, "twin result", probe=True)
     start = time.monotonic()
     executor = None
@@ -263,6 +264,9 @@ def _recompute_twin(args: argparse.Namespace) -> None:
         noise = twin.loss_noise(everything)
         twin.write_ensemble(twin.select_ensemble(drawn, noise), noise, len(candidates),
                             twin.ENSEMBLE_FILE)
+        # Flown again from the file (its rounded fields): the band is of the plants committed.
+        twin.write_ensemble_cells(twin.ensemble_cells(twin.load_ensemble(twin.ENSEMBLE_FILE),
+                                                      executor), twin.ENSEMBLE_CELLS_FILE)
     except KeyboardInterrupt:
         _stop(executor)
         raise
@@ -270,7 +274,8 @@ def _recompute_twin(args: argparse.Namespace) -> None:
         if executor is not None:
             executor.shutdown()
     if not args.json:
-        print(f"wrote {twin.GRID_FILE}, {twin.FOLDS_FILE} and {twin.ENSEMBLE_FILE} in "
+        print(f"wrote {twin.GRID_FILE}, {twin.FOLDS_FILE}, {twin.ENSEMBLE_FILE} and "
+              f"{twin.ENSEMBLE_CELLS_FILE} in "
               f"{time.monotonic() - start:.0f} s")
 
 

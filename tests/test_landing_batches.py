@@ -9,10 +9,15 @@ import pandas as pd
 import pytest
 
 from quadmodel.simulation import landing
+from quadmodel.studies import calibrate
 from quadmodel.studies import landing_campaign as lc
 
 SETUP = lc.LandingSetup(speed=0.3)
 RUNS = range(50)
+# Batch invariance is a property of the simulator, not of a plant: flown on the plant fitted
+# to Table 14.1 alone, on which nearly every run touches down (on the flight twin most time
+# out), so that the touchdown bookkeeping is exercised and the batches end early.
+PLANT = calibrate.load_calibrated()
 
 
 def labels(table: pd.DataFrame) -> pd.DataFrame:
@@ -25,12 +30,12 @@ def labels(table: pd.DataFrame) -> pd.DataFrame:
 
 @pytest.fixture(scope="module")
 def alone():
-    return lc.fly_landings(SETUP, RUNS, 0, record=RUNS)
+    return lc.fly_landings(SETUP, RUNS, 0, record=RUNS, params=PLANT)
 
 
 @pytest.fixture(scope="module")
 def batch():
-    return lc.fly_landings(SETUP, lc.CHUNK, 0, record=RUNS)
+    return lc.fly_landings(SETUP, lc.CHUNK, 0, record=RUNS, params=PLANT)
 
 
 @pytest.mark.slow
@@ -50,7 +55,7 @@ def test_every_trace_is_the_same_alone_and_inside_a_full_chunk(alone, batch):
 
 @pytest.mark.slow
 def test_chunks_of_seven_give_the_same_rows(alone):
-    chunked = lc.run_landings(SETUP, range(14), 0, chunk=7).table
+    chunked = lc.run_landings(SETUP, range(14), 0, chunk=7, params=PLANT).table
     pd.testing.assert_frame_equal(labels(chunked), labels(alone.table.head(14)),
                                   check_exact=True)
 

@@ -175,6 +175,9 @@ def test_validate_recompute_writes_what_validate_then_reads(run_cli, monkeypatch
     monkeypatch.setattr(twin, "ablation", lambda p: ablation)
     monkeypatch.setattr(twin, "ENSEMBLE_FILE", tmp_path / "ensemble.csv")
     monkeypatch.setattr(twin, "loss_noise", lambda p: 1.0)
+    monkeypatch.setattr(twin, "ENSEMBLE_CELLS_FILE", tmp_path / "ensemble_cells.csv.gz")
+    monkeypatch.setattr(twin, "ensemble_cells",
+                        lambda plants, executor: grid[grid["plant"] < len(plants)])
     done = run_cli("validate", "--recompute")
     assert done.returncode == 0, done.stderr
     assert "wrote" in done.stdout and (tmp_path / "grid.csv.gz").is_file()
@@ -185,6 +188,8 @@ def test_validate_recompute_writes_what_validate_then_reads(run_cli, monkeypatch
     # Plant 1 misses 18 cells by 2 tolerances (loss 72): beyond 2 x the noise of 1.
     assert doc["ensemble"]["plants"] == 1
     assert twin.load_ensemble_table(tmp_path / "ensemble.csv")["plant"].tolist() == [0]
+    band = twin.load_ensemble_cells(tmp_path / "ensemble_cells.csv.gz")
+    assert band["plant"].unique().tolist() == [0] and len(band) == len(_keys())
 
 
 def test_validate_workers_without_recompute_is_refused(run_cli):
@@ -273,3 +278,61 @@ def test_the_scorecard_judges_the_folds_that_validate_prints(run_cli):
                                        / 2 / f["reachable"])
     # The folds are of the report's parameters: for others the scorecard computes none.
     assert claims.COMPUTE["twin-cross-controller"](Parameters().replace(m=0.5)).value == []
+
+
+def test_the_committed_ensemble_cells_are_the_members_cells():
+    members = twin.load_ensemble_table()
+    band = twin.load_ensemble_cells()
+    assert sorted(band["plant"].unique()) == list(range(len(members)))
+    assert (band.groupby("plant").size() == len(_keys())).all()
+    # Flown from the file's rounded fields, the members meet about the cells the selection
+    # counted at full precision: a cell on its tolerance's edge may flip, not more.
+    held = band[band["table"] != "14.1"].groupby(["plant", "controller"])["within"].sum()
+    for c in ("PID", "LQ"):
+        diff = (held.xs(c, level="controller").to_numpy() - members[f"{c}_within"].to_numpy())
+        assert np.abs(diff).max() <= 2, c
+
+
+@pytest.mark.slow
+def test_one_ensemble_member_reflies_its_committed_cells():
+    cells = twin.ensemble_cells(twin.load_ensemble()[:1])
+    band = twin.load_ensemble_cells()
+    mine = band[band["plant"] == 0].reset_index(drop=True)
+    np.testing.assert_allclose(cells["simulated"], mine["simulated"], rtol=1e-5, atol=1e-9)
+    assert cells["within"].tolist() == mine["within"].tolist()
+
+
+def test_the_twin_is_the_all_fold_plant_on_the_calibrated_additions():
+    folds = {r.fold: r for r in twin.load_results()}
+    q = twin.load_twin()
+    for k, v in folds["all"].plant.items():
+        assert getattr(q, k) == v
+    assert q.dist_tau_y == calibrate.load_calibrated().dist_tau_y != Parameters().dist_tau_y
+    heavier = twin.load_twin(base=Parameters().replace(m=0.5), fold="pid-lq")
+    assert heavier.m == 0.5 and heavier.thrust_gain == folds["pid-lq"].plant["thrust_gain"]
+    with pytest.raises(twin.TwinError, match="fold must be one of"):
+        twin.load_twin(fold="some")
+
+
+@pytest.mark.slow
+def test_the_scorecard_flies_each_held_out_cell_on_the_fold_that_never_saw_it():
+    # The scorecard's held-out flight entries are the committed grid's cells of the
+    # cross-controller fold's plant: the same numbers validate counts.
+    from quadmodel import claims
+    from quadmodel.study_claims import HELD_OUT_FOLD, flight_entry_id
+
+    grid = twin.load_grid()
+    folds = {r.fold: r for r in twin.load_results()}
+    for controller, fold in HELD_OUT_FOLD.items():
+        chosen = grid
+        for k, v in folds[fold].plant.items():
+            chosen = chosen[np.isclose(chosen[k], v, rtol=1e-5)]
+        _, judged = twin.fold_masks(chosen, fold)
+        rows = chosen[judged.to_numpy() & (chosen["controller"] == controller).to_numpy()]
+        assert len(rows) == 25
+        for _, row in rows.iterrows():
+            entry = flight_entry_id(row["table"], controller, row["axis"], row["metric"],
+                                    row["direction"])
+            got = claims.COMPUTE[entry](Parameters()).value
+            assert got == pytest.approx(row["simulated"], rel=1e-5), entry
+        assert int(rows["within"].sum()) == folds[fold].within

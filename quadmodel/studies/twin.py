@@ -61,7 +61,8 @@ __all__ = ["TwinError", "FOLDS", "CAP", "GRID", "REPLICATES", "TABLE_14_1_TOLERA
            "load_grid", "load_results", "load_ablation", "ENSEMBLE_BOX",
            "ENSEMBLE_CANDIDATES", "ENSEMBLE_SEED", "ENSEMBLE_K", "ensemble_candidates",
            "loss_noise", "select_ensemble", "ENSEMBLE_FILE", "write_ensemble",
-           "load_ensemble_table", "load_ensemble", "load_twin"]
+           "load_ensemble_table", "load_ensemble", "ENSEMBLE_CELLS_FILE", "ensemble_cells",
+           "write_ensemble_cells", "load_ensemble_cells", "load_twin"]
 
 #: fold -> (tables and controllers fitted, tables and controllers judged), as
 #: ``(table, controller)`` pairs; "*" is any controller.
@@ -356,6 +357,7 @@ def select_ensemble(cells: pd.DataFrame, noise: float, k: float = ENSEMBLE_K
 GRID_FILE = calibrate.CALIBRATED.parent / "twin_grid.csv.gz"
 FOLDS_FILE = calibrate.CALIBRATED.parent / "twin_folds.json"
 ENSEMBLE_FILE = calibrate.CALIBRATED.parent / "twin_ensemble.csv"
+ENSEMBLE_CELLS_FILE = calibrate.CALIBRATED.parent / "twin_ensemble_cells.csv.gz"
 
 
 def write_ensemble(members: pd.DataFrame, noise: float, candidates: int,
@@ -393,6 +395,38 @@ def load_ensemble(path=ENSEMBLE_FILE, base: Parameters | None = None) -> list[Pa
     names = _fields(table.columns)
     return [base.replace(**{k: float(row[k]) for k in names})
             for _, row in table.iterrows()]
+
+
+def ensemble_cells(plants: list[Parameters], executor=None) -> pd.DataFrame:
+    """The 62 cells (`plant_cells`) of each of `plants` (the committed ensemble,
+    `load_ensemble`), one row per (plant, cell), ``plant`` its row in the ensemble file; on
+    `executor` when given (every flight is seeded: the same table either way)."""
+    if executor is None:
+        frames = [plant_cells(q) for q in plants]
+    else:
+        frames = [f.result() for f in [executor.submit(plant_cells, q) for q in plants]]
+    return pd.concat([frame.assign(plant=i) for i, frame in enumerate(frames)],
+                     ignore_index=True)
+
+
+def write_ensemble_cells(cells: pd.DataFrame, path=ENSEMBLE_CELLS_FILE) -> None:
+    """Write `ensemble_cells` as gzip-compressed CSV, atomically."""
+    import gzip
+
+    from quadmodel import files
+
+    files.write_bytes(path, gzip.compress(cells.to_csv(index=False, float_format="%.6g")
+                                          .encode(), mtime=0))
+
+
+def load_ensemble_cells(path=ENSEMBLE_CELLS_FILE) -> pd.DataFrame:
+    """The committed ensemble's cells (`write_ensemble_cells`): the band of predictions
+    the flights cannot narrow, one row per (plant, cell)."""
+    try:
+        return pd.read_csv(path, keep_default_na=False, dtype={"direction": str})
+    except (OSError, ValueError) as exc:
+        raise TwinError(f"{path}: cannot read the ensemble's cells ({exc}); regenerate "
+                        "them with python -m quadmodel validate --recompute") from None
 
 
 def write_results(cells: pd.DataFrame, results: list[FoldResult],
