@@ -123,8 +123,10 @@ data: venv
 CAL_WORKERS ?= $(shell nproc 2>/dev/null || echo 2)
 .PHONY: calibrate
 calibrate: venv
-	$(PY) -m quadmodel calibrate data/calibrated/table_14_1_fit.toml
-	$(PY) -m quadmodel validate --recompute --workers $(CAL_WORKERS)
+	@start=$$(date +%s); \
+	$(PY) -m quadmodel calibrate data/calibrated/table_14_1_fit.toml && \
+	$(PY) -m quadmodel validate --recompute --workers $(CAL_WORKERS) && \
+	echo "make calibrate: $$(( $$(date +%s) - start )) s"
 
 # Computed output, committed: notebook 16.5's landing Monte Carlo, 8 x 1000 runs of seed 0
 # and 8 x 300 near-ground turbulence runs (deterministic, ~5 min on 2 cores);

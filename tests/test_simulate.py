@@ -94,6 +94,22 @@ def test_determinism_and_batch_split(p, design):
     assert abs(noise.std() - np.sqrt(p.vicon_variance)) < 0.1 * np.sqrt(p.vicon_variance)
 
 
+def test_a_repeated_run_index_flies_other_plants_on_the_same_noise(p, design):
+    # Common random numbers in one batch: run 5 of two plants (one with coloured
+    # disturbances and a delay) is, bit for bit, run 5 of each flown alone.
+    ctrl = LQController(p, design)
+    disturbed = p.replace(dist_sigma_x=0.05, dist_tau_x=0.5, delay_samples=4.0, drag_lin=0.4)
+    kw = dict(seed=3, substeps=2)
+    both = simulate(ctrl, [0.2, 0, -1, 0], 1.0, params=[p, disturbed], runs=[5, 5], **kw)
+    for b, q in enumerate((p, disturbed)):
+        alone = simulate(ctrl, [0.2, 0, -1, 0], 1.0, params=q, runs=[5], **kw)
+        for name in ("x", "y", "u"):
+            assert np.array_equal(getattr(both, name)[b], getattr(alone, name)[0]), name
+    noise = both.y - both.x[..., :6]
+    assert np.array_equal(noise[0, :1], noise[1, :1])      # the same draw, before any delay
+    assert not np.array_equal(both.x[0], both.x[1])
+
+
 def test_pid_flies_a_one_metre_step(p):
     """The ch. 10 cascade on the nonlinear plant: a 1-m x step, noise off. Settles to < 1 cm
     after 20 s (measured 6.7 mm at 20 s, 2.7 mm at 25 s), stays inside the 5 x 6 m room."""
@@ -201,7 +217,7 @@ def test_simulate_rejects_bad_inputs(p, design):
         (dict(position=np.zeros(3), x0=np.zeros(15)), "not both"),
         (dict(substeps=0), "substeps"),
         (dict(seed=-1), "seed"),
-        (dict(runs=[0, 0]), "distinct"),
+        (dict(runs=[0, -1]), ">= 0"),
         (dict(runs=2, reference=np.zeros((3, 4))), "runs"),
         (dict(noise="yes"), "noise"),
         (dict(controller=object()), "reset"),

@@ -11,7 +11,9 @@ Batches: B independent runs are simulated together (vectorised over a leading ru
 Run ``i`` of a call is identified by its run index ``runs[i]``; its measurement noise comes
 from ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(run,)))`` — the ``run``-th
 child of ``SeedSequence(seed).spawn(...)`` — so a run's result depends on ``(seed, run)``
-only, not on which batch it was computed in (tested: one batch of 4 equals 1 + 3).
+only, not on which batch it was computed in (tested: one batch of 4 equals 1 + 3). Run
+indices may repeat: runs of one index draw the same noise, which is how one batch flies
+several plants (`params`) on common random numbers.
 
 Per-run plant parameters: `params` is one `Parameters` or a sequence of B of them (e.g.
 different masses); the controller is one object for the whole batch (typically designed for
@@ -302,8 +304,8 @@ def _batch_size(runs, candidates: list[tuple[str, int | None]]) -> tuple[int, np
         if ids.ndim != 1 or ids.size == 0 or not np.issubdtype(ids.dtype, np.integer):
             raise SimulationError(f"runs must be a non-empty 1-D sequence of integers, got "
                                   f"{runs!r}")
-        if np.any(ids < 0) or np.unique(ids).size != ids.size:
-            raise SimulationError(f"run indices must be distinct and >= 0, got {ids}")
+        if np.any(ids < 0):
+            raise SimulationError(f"run indices must be >= 0, got {ids}")
         ids = ids.astype(np.int64)
     for name, b in sizes.items():
         if b != ids.size:
@@ -585,7 +587,8 @@ def simulate(controller, reference, t_final: float, *,
         Initial position ``(3,)``/``(B, 3)``: hover there (all other states zero; the
         default is the origin). Or a full initial state ``x0`` ``(15,)``/``(B, 15)``; not both.
     runs
-        Number of runs B, or the run indices (seeds the noise, see the module docstring).
+        Number of runs B, or the run indices (seed the noise, see the module docstring; a
+        repeated index repeats the noise).
         Default: B from the other arguments' leading dimensions (else 1), indices ``0..B-1``.
     seed, substeps, noise, battery
         Base seed; RK4 steps per sample; Vicon noise on/off; battery discharge (eq. 5.1,

@@ -22,7 +22,10 @@ The disturbance refit (`refit_disturbances`) is the calibration's response-surfa
 flown for the candidate: per axis ``sqrt(floor^2 + (sigma / SIGMA_UNIT)^2 (unit^2 -
 floor^2))`` from a hover without and one with the unit intensity (the correlation times
 and the delay of the candidate), sigma by least squares on the axis's 4 log residuals.
-Then the candidate's Table 14.1 cells are flown at the fitted sigma.
+Then the candidate's Table 14.1 cells are flown at the fitted sigma. Candidates are flown
+`CHUNK` at a time, their hovers in one batch (`calibrate.fly_hovers_many`): every plant flies
+the same runs, and a run's numbers do not depend on its batch, so the results are those of
+one plant at a time, in about half the time.
 
 A fold's result: the plant of least loss on its fit cells, how many judged cells it meets
 (on the grid's seeds, and over `REPLICATES` other seed sets: mean and range), and how many
@@ -55,8 +58,8 @@ from quadmodel.model.parameters import Parameters
 from quadmodel.studies import calibrate, validation
 
 __all__ = ["TwinError", "FOLDS", "CAP", "GRID", "REPLICATES", "TABLE_14_1_TOLERANCE",
-           "fit_labels", "fold_masks", "refit_disturbances", "plant_cells", "grid_point",
-           "grid_cells", "loss", "FoldResult", "fold_result", "folds", "ABLATION",
+           "fit_labels", "fold_masks", "refit_disturbances", "refit_many", "plant_cells",
+           "plants_cells", "CHUNK", "grid_point", "grid_points", "grid_cells", "loss", "FoldResult", "fold_result", "folds", "ABLATION",
            "ablation", "fold_plant", "GRID_FILE", "FOLDS_FILE", "write_results",
            "load_grid", "load_results", "load_ablation", "ENSEMBLE_BOX",
            "ENSEMBLE_CANDIDATES", "ENSEMBLE_SEED", "ENSEMBLE_K", "ensemble_candidates",
@@ -110,39 +113,54 @@ def fold_masks(cells: pd.DataFrame, fold: str) -> tuple[pd.Series, pd.Series]:
     return member(fitted), member(judged)
 
 
-def _hover_means(p: Parameters, seeds) -> pd.Series:
-    flights = calibrate.fly_hovers(p, seeds)
-    return flights.groupby(["controller", "axis", "metric"])["value"].mean()
-
-
 def refit_disturbances(p: Parameters, seeds=calibrate.SEEDS) -> Parameters:
     """`p` with its x, y, z disturbance intensities [N] re-fitted to Table 14.1 for its own
     physics, correlation times and delay: the calibration's law (`calibrate.fit_intensity`)
     on two hovers of `p`, without disturbance and at `calibrate.SIGMA_UNIT`."""
+    return refit_many([p], seeds)[0]
+
+
+def refit_many(plants: list[Parameters], seeds=calibrate.SEEDS) -> list[Parameters]:
+    """`refit_disturbances` of each of `plants`, their hovers flown in one batch
+    (`calibrate.fly_hovers_many`: the same numbers, in a fraction of the time)."""
     flown = calibrate.targets().set_index(["controller", "axis", "metric"])["flown"]
     sig = {f"dist_sigma_{a}": 0.0 for a in calibrate.AXES}
-    floor = _hover_means(p.replace(**sig), seeds)
-    unit = _hover_means(p.replace(**{k: calibrate.SIGMA_UNIT for k in sig}), seeds)
-    fitted = {}
-    for a in calibrate.AXES:
-        rows = [k for k in flown.index if k[1] == a]
-        f, u, y = (np.array([s[k] for k in rows]) for s in (floor, unit, flown))
-        fitted[f"dist_sigma_{a}"] = calibrate.fit_intensity(f, u, y)[0]
-    return p.replace(**fitted)
+    unit = {k: calibrate.SIGMA_UNIT for k in sig}
+    hovers = calibrate.fly_hovers_many([q.replace(**sig) for q in plants]
+                                       + [q.replace(**unit) for q in plants], seeds)
+    means = [h.groupby(["controller", "axis", "metric"])["value"].mean() for h in hovers]
+    out = []
+    for q, floor, at_unit in zip(plants, means[:len(plants)], means[len(plants):]):
+        fitted = {}
+        for a in calibrate.AXES:
+            rows = [k for k in flown.index if k[1] == a]
+            f, u, y = (np.array([m[k] for k in rows]) for m in (floor, at_unit, flown))
+            fitted[f"dist_sigma_{a}"] = calibrate.fit_intensity(f, u, y)[0]
+        out.append(q.replace(**fitted))
+    return out
 
 
 def plant_cells(p: Parameters, seeds=validation.SEEDS) -> pd.DataFrame:
     """The 62 cells of plant `p` (Table 14.1 flown on the calibration's seeds, the 50
     held-out cells of `validation.held_out` on `seeds`): keys (table, controller, axis,
     direction, metric), simulated, flight, tolerance, error, within."""
-    t141 = calibrate.calibrated_cells(p).rename(columns={"flown": "flight"})
-    t141 = t141.assign(table="14.1", direction="",
-                       tolerance=TABLE_14_1_TOLERANCE * t141["flight"])
-    t141["error"] = (t141["simulated"] - t141["flight"]).abs()
-    t141["within"] = t141["error"] <= t141["tolerance"] + 1e-12
-    held = validation.held_out(p, seeds)
-    cols = _KEYS + ["simulated", "flight", "tolerance", "error", "within"]
-    return pd.concat([t141[cols], held[cols]], ignore_index=True)
+    return plants_cells([p], seeds)[0]
+
+
+def plants_cells(plants: list[Parameters], seeds=validation.SEEDS) -> list[pd.DataFrame]:
+    """`plant_cells` of each of `plants`, their Table 14.1 hovers flown in one batch."""
+    flown = calibrate.targets()
+    out = []
+    for q, hovers in zip(plants, calibrate.fly_hovers_many(plants, calibrate.SEEDS)):
+        t141 = calibrate.hover_cells(hovers, flown).rename(columns={"flown": "flight"})
+        t141 = t141.assign(table="14.1", direction="",
+                           tolerance=TABLE_14_1_TOLERANCE * t141["flight"])
+        t141["error"] = (t141["simulated"] - t141["flight"]).abs()
+        t141["within"] = t141["error"] <= t141["tolerance"] + 1e-12
+        held = validation.held_out(q, seeds)
+        cols = _KEYS + ["simulated", "flight", "tolerance", "error", "within"]
+        out.append(pd.concat([t141[cols], held[cols]], ignore_index=True))
+    return out
 
 
 def loss(cells: pd.DataFrame) -> float:
@@ -151,13 +169,26 @@ def loss(cells: pd.DataFrame) -> float:
     return float(np.sum(np.minimum(np.nan_to_num(np.abs(e), nan=np.inf), CAP) ** 2))
 
 
+#: Plants flown per task of `grid_cells` and `ensemble_cells`: their hovers share a batch,
+#: whose cost grows far slower than its size (measured: 8 hovers 2.1 s, 96 hovers 7.9 s).
+CHUNK = 8
+
+
 def grid_point(base: Parameters, physics: dict, plant: int) -> pd.DataFrame:
     """One grid plant: `base` with `physics`, its disturbances re-fitted
     (`refit_disturbances`), and its 62 cells (`plant_cells`), with ``plant``, the physics
     and the fitted intensities as columns."""
-    p = refit_disturbances(base.replace(**physics))
-    fitted = {k: getattr(p, k) for k in ("dist_sigma_x", "dist_sigma_y", "dist_sigma_z")}
-    return plant_cells(p).assign(plant=plant, **physics, **fitted)
+    return grid_points(base, [physics], plant)[0]
+
+
+def grid_points(base: Parameters, points: list[dict], first: int) -> list[pd.DataFrame]:
+    """`grid_point` of each of `points`, numbered from `first`, flown together."""
+    plants = refit_many([base.replace(**physics) for physics in points])
+    out = []
+    for i, (physics, p, cells) in enumerate(zip(points, plants, plants_cells(plants))):
+        fitted = {k: getattr(p, k) for k in ("dist_sigma_x", "dist_sigma_y", "dist_sigma_z")}
+        out.append(cells.assign(plant=first + i, **physics, **fitted))
+    return out
 
 
 def grid_cells(base: Parameters | None = None, grid: dict | None = None, *,
@@ -177,16 +208,17 @@ def grid_cells(base: Parameters | None = None, grid: dict | None = None, *,
     if bad:
         raise TwinError(f"grid names no parameter(s) {bad}; see Parameters")
     start = time.perf_counter()
+    chunks = [(points[i:i + CHUNK], i) for i in range(0, len(points), CHUNK)]
     if executor is None:
-        pending = (grid_point(base, physics, i) for i, physics in enumerate(points))
+        pending = (grid_points(base, part, i) for part, i in chunks)
     else:
-        pending = (f.result() for f in [executor.submit(grid_point, base, physics, i)
-                                        for i, physics in enumerate(points)])
+        pending = (f.result() for f in [executor.submit(grid_points, base, part, i)
+                                        for part, i in chunks])
     frames = []
-    for i, frame in enumerate(pending):
-        frames.append(frame)
+    for part in pending:
+        frames += part
         if progress:
-            print(f"twin: plant {i + 1}/{len(points)} {points[i]} "
+            print(f"twin: plants {len(frames)}/{len(points)} "
                   f"({time.perf_counter() - start:.0f} s)", file=sys.stderr, flush=True)
     return pd.concat(frames, ignore_index=True)
 
@@ -272,10 +304,9 @@ def ablation(p: Parameters, effects=ABLATION) -> pd.DataFrame:
     defaults = Parameters()
     rows = []
     present = [e for e in effects if getattr(p, e) != getattr(defaults, e)]
-    for name in ("none", *present):
-        q = p if name == "none" else refit_disturbances(
-            p.replace(**{name: getattr(defaults, name)}))
-        cells = plant_cells(q)
+    names = ("none", *present)
+    plants = [p, *refit_many([p.replace(**{n: getattr(defaults, n)}) for n in present])]
+    for name, cells in zip(names, plants_cells(plants)):
         held = cells[cells["table"] != "14.1"].groupby("controller")["within"].sum()
         rows.append({"removed": name,
                      "value": float("nan") if name == "none" else float(getattr(p, name)),
@@ -401,10 +432,12 @@ def ensemble_cells(plants: list[Parameters], executor=None) -> pd.DataFrame:
     """The 62 cells (`plant_cells`) of each of `plants` (the committed ensemble,
     `load_ensemble`), one row per (plant, cell), ``plant`` its row in the ensemble file; on
     `executor` when given (every flight is seeded: the same table either way)."""
+    chunks = [plants[i:i + CHUNK] for i in range(0, len(plants), CHUNK)]
     if executor is None:
-        frames = [plant_cells(q) for q in plants]
+        frames = [frame for part in chunks for frame in plants_cells(part)]
     else:
-        frames = [f.result() for f in [executor.submit(plant_cells, q) for q in plants]]
+        frames = [frame for f in [executor.submit(plants_cells, part) for part in chunks]
+                  for frame in f.result()]
     return pd.concat([frame.assign(plant=i) for i, frame in enumerate(frames)],
                      ignore_index=True)
 
