@@ -262,11 +262,9 @@ def _recompute_twin(args: argparse.Namespace) -> None:
         drawn = twin.grid_cells(points=candidates, executor=executor,
                                 progress=not args.json)
         noise = twin.loss_noise(everything)
-        twin.write_ensemble(twin.select_ensemble(drawn, noise), noise, len(candidates),
-                            twin.ENSEMBLE_FILE)
-        # Flown again from the file (its rounded fields): the band is of the plants committed.
-        twin.write_ensemble_cells(twin.ensemble_cells(twin.load_ensemble(twin.ENSEMBLE_FILE),
-                                                      executor), twin.ENSEMBLE_CELLS_FILE)
+        members = twin.select_ensemble(drawn, noise)
+        twin.write_ensemble(members, noise, len(candidates), twin.ENSEMBLE_FILE)
+        twin.write_ensemble_cells(twin.members_cells(drawn, members), twin.ENSEMBLE_CELLS_FILE)
     except KeyboardInterrupt:
         _stop(executor)
         raise

@@ -160,3 +160,32 @@ def test_the_flight_tolerance_is_half_the_sibling_spread_or_20_percent():
     assert published.flight_tolerance("ch-14.3", "PID", "z", "", "lag_deg") == \
         pytest.approx(0.2 * 90)
     assert set(CONTROLLERS) == {"PID", "LQ"}
+
+
+@pytest.mark.slow
+def test_plants_flown_together_get_the_numbers_each_gets_alone():
+    # Common random numbers in one batch (fly_hovers_many, validation.fly_many): each
+    # plant's statistics are bit for bit those of flying it alone.
+    import pandas as pd
+
+    from quadmodel.studies import validation
+
+    plants = [calibrate.load_calibrated(),
+              calibrate.load_calibrated().replace(drag_lin=0.4, thrust_gain=0.5,
+                                                  delay_samples=0.0, motor_tau=0.04)]
+    together = calibrate.fly_hovers_many(plants, (0,))
+    held = validation.held_out_many(plants, (0, 1))
+    for q, hovers, cells in zip(plants, together, held):
+        pd.testing.assert_frame_equal(hovers, calibrate.fly_hovers(q, (0,)), check_exact=True)
+        pd.testing.assert_frame_equal(cells, validation.held_out(q, (0, 1)), check_exact=True)
+    assert not together[0]["value"].equals(together[1]["value"])
+
+
+def test_plants_of_other_designs_are_not_flown_in_one_batch():
+    p = calibrate.load_calibrated()
+    assert calibrate.common_design([p, p.replace(drag_lin=0.4)]) == \
+        calibrate.printed_design_parameters(p)
+    with pytest.raises(calibrate.CalibrationError, match="differ in their plant additions"):
+        calibrate.fly_hovers_many([p, p.replace(m=0.5)], (0,))
+    with pytest.raises(calibrate.CalibrationError, match="at least one plant"):
+        calibrate.common_design([])

@@ -176,8 +176,6 @@ def test_validate_recompute_writes_what_validate_then_reads(run_cli, monkeypatch
     monkeypatch.setattr(twin, "ENSEMBLE_FILE", tmp_path / "ensemble.csv")
     monkeypatch.setattr(twin, "loss_noise", lambda p: 1.0)
     monkeypatch.setattr(twin, "ENSEMBLE_CELLS_FILE", tmp_path / "ensemble_cells.csv.gz")
-    monkeypatch.setattr(twin, "ensemble_cells",
-                        lambda plants, executor: grid[grid["plant"] < len(plants)])
     done = run_cli("validate", "--recompute")
     assert done.returncode == 0, done.stderr
     assert "wrote" in done.stdout and (tmp_path / "grid.csv.gz").is_file()
@@ -285,12 +283,11 @@ def test_the_committed_ensemble_cells_are_the_members_cells():
     band = twin.load_ensemble_cells()
     assert sorted(band["plant"].unique()) == list(range(len(members)))
     assert (band.groupby("plant").size() == len(_keys())).all()
-    # Flown from the file's rounded fields, the members meet about the cells the selection
-    # counted at full precision: a cell on its tolerance's edge may flip, not more.
+    # The cells the selection counted: each member's held-out counts are its cells'.
     held = band[band["table"] != "14.1"].groupby(["plant", "controller"])["within"].sum()
     for c in ("PID", "LQ"):
-        diff = (held.xs(c, level="controller").to_numpy() - members[f"{c}_within"].to_numpy())
-        assert np.abs(diff).max() <= 2, c
+        assert (held.xs(c, level="controller").to_numpy()
+                == members[f"{c}_within"].to_numpy()).all(), c
 
 
 @pytest.mark.slow

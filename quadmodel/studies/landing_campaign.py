@@ -4,7 +4,8 @@ the touchdown criteria, with the ch. 15 descent without landing logic as the bas
 Ch. 15 could not land "due to the rather large deviations from the reference when the quad
 rotor is lowered to the height where ground effect is present". `fly_landings` flies B
 landings at once on the flight twin (`twin.load_twin`: the calibrated plant's coloured
-disturbances with the drag, thrust gain, latency and motor lag fitted to all ch. 14 cells) with, per run ``r`` of a call seeded ``seed``:
+disturbances with the drag, thrust gain, latency and motor lag fitted to all ch. 14 cells)
+with, per run ``r`` of a call seeded ``seed``:
 
 * the vehicle's Vicon noise (ch. 1.3 precision) and dropouts (`simulate.Dropouts`'
   illustrative rate, two in 40 s as Fig. 8.4 shows two in one test), seeded as `simulate`

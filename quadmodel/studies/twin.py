@@ -59,13 +59,14 @@ from quadmodel.studies import calibrate, validation
 
 __all__ = ["TwinError", "FOLDS", "CAP", "GRID", "REPLICATES", "TABLE_14_1_TOLERANCE",
            "fit_labels", "fold_masks", "refit_disturbances", "refit_many", "plant_cells",
-           "plants_cells", "CHUNK", "grid_point", "grid_points", "grid_cells", "loss", "FoldResult", "fold_result", "folds", "ABLATION",
-           "ablation", "fold_plant", "GRID_FILE", "FOLDS_FILE", "write_results",
-           "load_grid", "load_results", "load_ablation", "ENSEMBLE_BOX",
-           "ENSEMBLE_CANDIDATES", "ENSEMBLE_SEED", "ENSEMBLE_K", "ensemble_candidates",
-           "loss_noise", "select_ensemble", "ENSEMBLE_FILE", "write_ensemble",
-           "load_ensemble_table", "load_ensemble", "ENSEMBLE_CELLS_FILE", "ensemble_cells",
-           "write_ensemble_cells", "load_ensemble_cells", "load_twin"]
+           "plants_cells", "CHUNK", "grid_point", "grid_points", "grid_cells", "loss",
+           "FoldResult", "fold_result", "folds", "ABLATION", "ablation", "fold_plant",
+           "GRID_FILE", "FOLDS_FILE", "write_results", "load_grid", "load_results",
+           "load_ablation", "ENSEMBLE_BOX", "ENSEMBLE_CANDIDATES", "ENSEMBLE_SEED",
+           "ENSEMBLE_K", "ensemble_candidates", "loss_noise", "select_ensemble",
+           "ENSEMBLE_FILE", "write_ensemble", "load_ensemble_table", "load_ensemble",
+           "ENSEMBLE_CELLS_FILE", "members_cells", "ensemble_cells", "write_ensemble_cells",
+           "load_ensemble_cells", "load_twin"]
 
 #: fold -> (tables and controllers fitted, tables and controllers judged), as
 #: ``(table, controller)`` pairs; "*" is any controller.
@@ -148,16 +149,17 @@ def plant_cells(p: Parameters, seeds=validation.SEEDS) -> pd.DataFrame:
 
 
 def plants_cells(plants: list[Parameters], seeds=validation.SEEDS) -> list[pd.DataFrame]:
-    """`plant_cells` of each of `plants`, their Table 14.1 hovers flown in one batch."""
+    """`plant_cells` of each of `plants`, their Table 14.1 hovers flown in one batch and
+    their held-out tests in one batch per test duration (`validation.held_out_many`)."""
     flown = calibrate.targets()
     out = []
-    for q, hovers in zip(plants, calibrate.fly_hovers_many(plants, calibrate.SEEDS)):
+    for hovers, held in zip(calibrate.fly_hovers_many(plants, calibrate.SEEDS),
+                            validation.held_out_many(plants, seeds)):
         t141 = calibrate.hover_cells(hovers, flown).rename(columns={"flown": "flight"})
         t141 = t141.assign(table="14.1", direction="",
                            tolerance=TABLE_14_1_TOLERANCE * t141["flight"])
         t141["error"] = (t141["simulated"] - t141["flight"]).abs()
         t141["within"] = t141["error"] <= t141["tolerance"] + 1e-12
-        held = validation.held_out(q, seeds)
         cols = _KEYS + ["simulated", "flight", "tolerance", "error", "within"]
         out.append(pd.concat([t141[cols], held[cols]], ignore_index=True))
     return out
@@ -403,7 +405,8 @@ def write_ensemble(members: pd.DataFrame, noise: float, candidates: int,
               f"the Table 14.1 disturbances re-fitted, kept when Table 14.1 is met within one "
               f"cell of the best and the loss on all 62 cells is within {ENSEMBLE_K:g} x "
               f"{noise:.4g} (its seed-to-seed standard deviation) of the least.\n")
-    files.write_text(path, header + members.to_csv(index=False, float_format="%.6g"))
+    # Every digit: the plants loaded back (`load_ensemble`) are the plants that were flown.
+    files.write_text(path, header + members.to_csv(index=False, float_format="%.17g"))
 
 
 def load_ensemble_table(path=ENSEMBLE_FILE) -> pd.DataFrame:
@@ -426,6 +429,17 @@ def load_ensemble(path=ENSEMBLE_FILE, base: Parameters | None = None) -> list[Pa
     names = _fields(table.columns)
     return [base.replace(**{k: float(row[k]) for k in names})
             for _, row in table.iterrows()]
+
+
+def members_cells(drawn: pd.DataFrame, members: pd.DataFrame) -> pd.DataFrame:
+    """The cells of the ensemble's `members` (`select_ensemble`) out of the candidates'
+    `drawn` cells (`grid_cells`), ``plant`` renumbered to the member's row: what
+    `ensemble_cells` flies again from the file, without flying."""
+    rows = {int(p): i for i, p in enumerate(members["plant"])}
+    kept = drawn[drawn["plant"].isin(list(rows))]
+    cols = [*_KEYS, "simulated", "flight", "tolerance", "error", "within"]
+    kept = kept.assign(plant=kept["plant"].map(rows)).sort_values("plant", kind="stable")
+    return kept[cols + ["plant"]].reset_index(drop=True)
 
 
 def ensemble_cells(plants: list[Parameters], executor=None) -> pd.DataFrame:

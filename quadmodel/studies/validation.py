@@ -41,7 +41,8 @@ from quadmodel.studies.campaign import (FLIGHT_VICON_VARIANCE, Campaign, flight_
                                         run_index, side_by_side, sine_table, step_table,
                                         table_14_4)
 
-__all__ = ["TESTS", "SEEDS", "SEED", "HELD_OUT_TABLES", "fly", "held_out", "cell_key",
+__all__ = ["TESTS", "SEEDS", "SEED", "HELD_OUT_TABLES", "fly", "fly_many",
+           "held_out", "held_out_many", "cell_key",
            "within_tolerance", "ablation_plants", "ablation", "PID_POSITION_GAINS",
            "gain_diagnosis"]
 
@@ -60,27 +61,43 @@ def fly(p: Parameters, seeds=SEEDS, *, noise: bool = True, path_seed: int = 0,
     `design`, default the printed design for `p` without its additions; the PID's gains
     those of `base`, default `p` without its additions).
     One `simulate` call per test duration for all seeds and controllers."""
-    from quadmodel.studies.calibrate import printed_design_parameters
+    return fly_many([p], seeds, noise=noise, path_seed=path_seed, design=design, tests=tests,
+                    base=base)[0]
 
-    base = base if base is not None else printed_design_parameters(p)
+
+def fly_many(plants: list[Parameters], seeds=SEEDS, *, noise: bool = True,
+             path_seed: int = 0, design: lq.Design | None = None, tests=TESTS,
+             base: Parameters | None = None) -> list[list[Campaign]]:
+    """`fly` of each of `plants`, all in one `simulate` call per test duration: every plant
+    flies the same runs (common random numbers; a run's numbers do not depend on its
+    batch, so each plant's campaigns are those `fly` gives it alone). Without `base`, the
+    plants must share their printed design (one batch has one set of controllers)."""
+    from quadmodel.studies.calibrate import common_design
+
+    common = common_design(plants)        # also when `base` is given: one design flies all
+    base = base if base is not None else common
     design = design if design is not None else lq.design(base)
-    q = p.replace(vicon_variance=FLIGHT_VICON_VARIANCE)
-    path = platform.random_path(platform.DURATION_TEST8, path_seed, T=q.T)
+    qs = [q.replace(vicon_variance=FLIGHT_VICON_VARIANCE) for q in plants]
+    path = platform.random_path(platform.DURATION_TEST8, path_seed, T=qs[0].T)
     defs = flight_tests(path)
     factories = make_controllers(base, design)
     groups: dict[float, list[int]] = {}
     for n in tests:
         groups.setdefault(defs[n].duration, []).append(n)
-    runs: dict[int, dict] = {s: {} for s in seeds}
+    runs: list[dict[int, dict]] = [{s: {} for s in seeds} for _ in qs]
     for duration, numbers in sorted(groups.items(), reverse=True):
-        keys = [(s, n, c) for s in seeds for n in numbers for c in CONTROLLERS]
-        jobs = [(c, defs[n].reference, run_index(n, c) + 100 * s) for s, n, c in keys]
-        res = run_batch(jobs, duration, factories, params=q, seed=SEED, noise=noise)
-        for b, (s, n, c) in enumerate(keys):
-            runs[s][(n, c)] = FlightRun(n, c, res.t, res.x[b], res.y[b], res.u[b], res.r[b])
+        keys = [(k, s, n, c) for k in range(len(qs)) for s in seeds for n in numbers
+                for c in CONTROLLERS]
+        jobs = [(c, defs[n].reference, run_index(n, c) + 100 * s) for _, s, n, c in keys]
+        res = run_batch(jobs, duration, factories, params=[qs[k] for k, *_ in keys],
+                        seed=SEED, noise=noise)
+        for b, (k, s, n, c) in enumerate(keys):
+            runs[k][s][(n, c)] = FlightRun(n, c, res.t, res.x[b], res.y[b], res.u[b],
+                                           res.r[b])
     settings = dict(seed=SEED, noise=noise, path_seed=path_seed)
-    return [Campaign({k: runs[s][k] for k in sorted(runs[s])}, {n: defs[n] for n in tests},
-                     path, settings | {"seeds_index": s}) for s in seeds]
+    flown = {n: defs[n] for n in tests}
+    return [[Campaign({key: mine[s][key] for key in sorted(mine[s])}, flown, path,
+                      settings | {"seeds_index": s}) for s in seeds] for mine in runs]
 
 
 _KEYS = ["table", "controller", "axis", "direction", "metric"]
@@ -91,9 +108,8 @@ def _cells(c: Campaign) -> pd.DataFrame:
     return pd.concat([side_by_side(t) for t in tables], ignore_index=True)
 
 
-@lru_cache(maxsize=16)
-def _held_out(p: Parameters, seeds: tuple, noise: bool) -> pd.DataFrame:
-    per_seed = [_cells(c).assign(seed=s) for s, c in zip(seeds, fly(p, seeds, noise=noise))]
+def _median_cells(seeds, campaigns: list[Campaign]) -> pd.DataFrame:
+    per_seed = [_cells(c).assign(seed=s) for s, c in zip(seeds, campaigns)]
     cells = pd.concat(per_seed, ignore_index=True)
     cells["simulated"] = cells["simulated"].astype(float).fillna(np.inf)
     out = cells.groupby(_KEYS, sort=False).agg(
@@ -105,6 +121,18 @@ def _held_out(p: Parameters, seeds: tuple, noise: bool) -> pd.DataFrame:
     out["error"] = (out["simulated"] - out["flight"]).abs()
     out["within"] = np.isfinite(out["simulated"]) & (out["error"] <= out["tolerance"] + 1e-12)
     return out
+
+
+@lru_cache(maxsize=16)
+def _held_out(p: Parameters, seeds: tuple, noise: bool) -> pd.DataFrame:
+    return _median_cells(seeds, fly(p, seeds, noise=noise))
+
+
+def held_out_many(plants: list[Parameters], seeds=SEEDS, *, noise: bool = True
+                  ) -> list[pd.DataFrame]:
+    """`held_out` of each of `plants`, flown together (`fly_many`): the same tables."""
+    seeds = tuple(seeds)
+    return [_median_cells(seeds, c) for c in fly_many(plants, seeds, noise=noise)]
 
 
 def held_out(p: Parameters, seeds=SEEDS, *, noise: bool = True) -> pd.DataFrame:
