@@ -12,7 +12,6 @@ the verdicts. The claims the studies of ch. 14-16 answer are in `quadmodel.study
 from __future__ import annotations
 
 import itertools
-from functools import lru_cache
 from typing import Callable
 
 import numpy as np
@@ -20,6 +19,7 @@ import pandas as pd
 from scipy import stats
 from scipy.optimize import linear_sum_assignment
 
+from quadmodel.memo import memo
 from quadmodel.model import calibration, forces, linear, spectrum
 from quadmodel.control import closedloop, loop_metrics, lq
 from quadmodel.identification import experiments, sysid
@@ -214,7 +214,7 @@ def _phase_margin(p: Parameters) -> Computed:
 
 
 
-@lru_cache(maxsize=8)
+@memo(8)
 def _printed_gains(p: Parameters) -> tuple[tuple[lq.PrintedGain, ...], np.ndarray, np.ndarray]:
     """The 19 printed gains of eq. 11.55-11.56, ``[Ks Kr]`` by Algorithm 1 as the report ran
     it, and each gain's propagated rounding of the printed eq. 4.4-4.6 coefficients (the
@@ -326,7 +326,7 @@ def _identified_tf(log_name: str) -> Callable[[Parameters], Computed]:
     return compute
 
 
-@lru_cache(maxsize=1)
+@memo(1, copy=True)
 def _battery_fit() -> pd.Series:
     return experiments.battery_curve(pd.read_csv(SYNTHETIC / "battery_hover.csv.gz"))
 
@@ -357,7 +357,7 @@ def _inflow_synthetic(column: str) -> Callable[[Parameters], Computed]:
 # the same design. Our metrics are read on the controller's samples, so a time is known to
 # one sample time, p.T.
 
-@lru_cache(maxsize=4)
+@memo(4)
 def _isolated_steps(p: Parameters):
     from quadmodel.simulation import scenarios
 
@@ -400,7 +400,7 @@ def _yaw_step(p: Parameters) -> Computed:
 YAW_SCHEDULED = 1.0
 
 
-@lru_cache(maxsize=4)
+@memo(4)
 def _yaw_invariance(p: Parameters, duration: float = 20.0) -> tuple[float, ...]:
     """Largest change [m] of the position (any of x, y, z, over `duration` s) of the 1-m x,
     y and z steps (z upwards) when flown at psi = 1 rad instead of 0. Each run starts in

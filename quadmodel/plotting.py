@@ -8,7 +8,6 @@ import html
 import re
 import tomllib
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
 import control as ct
@@ -16,6 +15,7 @@ import matplotlib as mpl
 import matplotlib.pyplot as plt
 import numpy as np
 
+from quadmodel.memo import memo
 from quadmodel.errors import QuadmodelError
 from quadmodel.files import save_figure
 from quadmodel.model import linear
@@ -81,7 +81,7 @@ class FigureNumberError(FigureError):
 _NUMBER = re.compile(r"(?P<chapter>[1-9][0-9]?|[A-Z])\.(?P<index>[1-9][0-9]*)")
 
 
-@lru_cache(maxsize=1)
+@memo(1)
 def _original_counts() -> dict[str, int]:
     with open(ORIGINAL_FIGURES, "rb") as f:
         return {str(k): int(v) for k, v in tomllib.load(f)["chapters"].items()}

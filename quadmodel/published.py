@@ -15,11 +15,11 @@ from __future__ import annotations
 import copy
 import csv
 import tomllib
-from functools import lru_cache
 from pathlib import Path
 from typing import NamedTuple
 
 from quadmodel.errors import QuadmodelError
+from quadmodel.memo import memo
 
 __all__ = ["DATA", "PUBLISHED", "FLIGHT_TABLES", "VERDICTS", "EVIDENCE", "MARGIN_ENTRIES",
            "PublishedError", "Printed", "load", "entry", "value", "half_unit", "printed",
@@ -111,7 +111,7 @@ def _resolve_flight(path: Path, e: dict) -> None:
         e["tolerance"] = flight_tolerance(*key)
 
 
-@lru_cache(maxsize=8)
+@memo(8)
 def _load(path: Path, stamp: tuple[int, int] | None = None) -> tuple[dict, ...]:
     del stamp  # part of the cache key only: an edited file is read again
     try:
@@ -225,7 +225,7 @@ def printed_margins(axis: str) -> tuple[Printed, Printed]:
     return printed(gm), printed(pm)
 
 
-@lru_cache(maxsize=4)
+@memo(4)
 def _flight_rows(path: Path) -> tuple[dict, ...]:
     with open(path, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))

@@ -28,12 +28,12 @@ import tempfile
 import time
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from functools import lru_cache
 from pathlib import Path
 from typing import Callable, Sequence
 
 import nbformat
 
+from quadmodel.memo import memo
 from quadmodel.report_chapters import TEMPLATES, ReportError
 
 __all__ = ["KERNEL_STARTUP", "MPL_CONFIG", "LEFTOVER_PATTERNS", "EXPECTED_SECONDS",
@@ -173,7 +173,7 @@ class NotebookLeftoversError(ReportError):
 MPL_CONFIG = Path(sys.prefix) / "share" / "quadmodel" / "matplotlib"
 
 
-@lru_cache(maxsize=None)
+@memo(None)
 def _font_list() -> None:
     """Build matplotlib's font list in `MPL_CONFIG` before any kernel starts, so that no
     notebook prints "Matplotlib is building the font cache" on a fresh environment."""

@@ -38,13 +38,13 @@ from dataclasses import asdict, dataclass
 import hashlib
 import pickle
 import re
-from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from quadmodel.memo import memo
 from quadmodel import files
 from quadmodel.claims import COMPUTE, SYNTHETIC, Computed, match_sets, rounding_envelope
 from quadmodel.control import design_check
@@ -164,7 +164,7 @@ def flight_comparison(p: Parameters | None = None, executor=None, **campaign):
     return pd.concat([appendix_a4.side_by_side(t, flight) for t in tables], ignore_index=True)
 
 
-@lru_cache(maxsize=8)
+@memo(8)
 def _cached(p: Parameters, path: Path, stamp: tuple[int, int], cache: Path | None
             ) -> tuple[Row, ...]:
     del stamp  # part of the key only: an edited table is read and judged again

@@ -6,11 +6,11 @@ twin's goal. `ENTRIES` maps their ids to functions of the parameters returning
 
 from __future__ import annotations
 
-from functools import lru_cache
 from typing import Callable
 
 import pandas as pd
 
+from quadmodel.memo import memo
 from quadmodel.computed import Computed
 from quadmodel.model.parameters import Parameters
 from quadmodel.published import DATA
@@ -38,7 +38,7 @@ def flight_entry_id(table: str, controller: str, axis: str, metric: str,
     return "-".join(x for x in parts if x)
 
 
-@lru_cache(maxsize=4)
+@memo(4, copy=True)
 def _hover_cells(p: Parameters) -> pd.DataFrame:
     from quadmodel.studies import calibrate, twin
 
@@ -52,7 +52,7 @@ def _hover_entry(controller: str, axis: str, metric: str) -> Callable[[Parameter
     return compute
 
 
-@lru_cache(maxsize=8)
+@memo(8, copy=True)
 def _held_out_cells(p: Parameters, fold: str) -> pd.DataFrame:
     from quadmodel.studies import twin, validation
 
@@ -83,7 +83,7 @@ def _flight_entries() -> dict[str, Callable[[Parameters], Computed]]:
     return out
 
 
-@lru_cache(maxsize=4)      # 2000 simulated landings: computed once per parameter set
+@memo(4)      # 2000 simulated landings: computed once per parameter set
 def _ch15_landings(p: Parameters) -> Computed:
     """The success rate of ch. 15's attempt, LQ and PID: 1000 seeded descents each of the
     printed controller onto the moving platform without landing logic
@@ -117,7 +117,7 @@ LANDING_GOALS = {"0.3": (0.99, 0.98), "0.5": (0.95,), "take-off": (1.0,)}
 LANDING_RESULTS = DATA / "landing" / "campaigns.csv"
 
 
-@lru_cache(maxsize=4)      # the file at the default plant, else 3000 simulated landings
+@memo(4)      # the file at the default plant, else 3000 simulated landings
 def _ch16_rates(p: Parameters) -> dict | None:
     """`landing.SuccessRate` of each `LANDING_GOALS` key: read from `LANDING_RESULTS` at the
     default plant, else flown (1000 runs, seed 0) on the twin of `p`; None for a plant whose

@@ -25,7 +25,8 @@ MODULES = sorted(p for p in ROOT.rglob("*.py") if "templates" not in p.parts)
 #: The studies (campaigns, fits, Monte Carlo runs) sit above the simulator they fly (the
 #: loop, the plant additions, the platform, the metrics, the landing logic, the estimators):
 #: the simulator imports no study.
-LAYERS = {"quadmodel.errors": 0, "quadmodel.published": 0, "quadmodel.files": 0,
+LAYERS = {"quadmodel.errors": 0, "quadmodel.memo": 0, "quadmodel.published": 0,
+          "quadmodel.files": 0,
           "quadmodel.model": 1,
           "quadmodel.plotting": 1.5, "quadmodel.control": 2, "quadmodel.diagrams": 2.5, "quadmodel.simulation": 3,
           "quadmodel.studies": 3.5,
@@ -125,3 +126,20 @@ def test_every_package_error_is_a_quadmodel_error():
     assert len(errors) >= 15
     stray = [e.__qualname__ for e in errors if not issubclass(e, QuadmodelError)]
     assert not stray, f"errors outside the QuadmodelError family: {stray}"
+
+
+def test_every_memo_is_the_package_one():
+    # One memo mechanism (quadmodel.memo): no module memoises with functools directly.
+    direct = []
+    for path in MODULES:
+        if module_name(path) == "quadmodel.memo":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.ImportFrom)
+                     and node.module == "functools" else [])
+            attr = (node.attr if isinstance(node, ast.Attribute)
+                    and isinstance(node.value, ast.Name) and node.value.id == "functools"
+                    else None)
+            if {"lru_cache", "cache"} & set(names) or attr in ("lru_cache", "cache"):
+                direct.append(module_name(path))
+    assert direct == []

@@ -46,11 +46,11 @@ wrong on the unreduced 34-state loops, `/work/shared/notes`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import control as ct
 import numpy as np
 
+from quadmodel.memo import memo
 from quadmodel.control.closedloop import Loop
 from quadmodel.control.pid import STICK_LIMIT  # Table 1.1's +-100, also eq. A.4's stick range
 from quadmodel.errors import QuadmodelError
@@ -101,7 +101,7 @@ def _heights(h) -> np.ndarray:
     return h
 
 
-@lru_cache(maxsize=32)
+@memo(32)
 def _geometry(p: Parameters) -> ground_effect.RotorGeometry:
     return ground_effect.rotor_geometry(p)
 
@@ -282,7 +282,7 @@ class _StickTable:
     S_low: float        # the monotone branch is [S_low, STICK_LIMIT]
 
 
-@lru_cache(maxsize=32)
+@memo(32)
 def _stick_table(p: Parameters) -> _StickTable:
     """Eq. A.4 on its monotone branch: thrust falls with the stick from the maximum-thrust
     stick (a stationary point just above -100 for the default polynomial) to +100."""

@@ -15,12 +15,12 @@ Each is matched within its printed rounding; nothing here changes a model to hit
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import control as ct
 import numpy as np
 from scipy.optimize import brentq, least_squares, newton
 
+from quadmodel.memo import memo
 from quadmodel import published
 from quadmodel.errors import QuadmodelError
 from quadmodel.model import forces, linear
@@ -165,7 +165,7 @@ def mass_from_hover_slope(p: Parameters | None = None) -> np.ndarray:
     return np.array(out)
 
 
-@lru_cache(maxsize=4)
+@memo(4)
 def infer_mass(T: float, margin_discrete: bool = False) -> MassEstimate:
     """Least-squares ``(m, I_f/m, q)`` over the four printed numbers, each scaled by its
     rounding, for sample time `T` [s] (the caller's ``Parameters.T``; the report's numbers

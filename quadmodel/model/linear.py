@@ -13,6 +13,7 @@ import control as ct
 import numpy as np
 
 from quadmodel.errors import QuadmodelError
+from quadmodel.memo import memo
 from quadmodel.model.parameters import Parameters
 
 __all__ = ["STATE_NAMES", "INPUT_NAMES", "OUTPUT_NAMES", "AXES", "ModelError", "continuous",
@@ -78,8 +79,14 @@ def from_symbolic(p: Parameters | None = None) -> tuple[np.ndarray, np.ndarray]:
 
 
 def discrete(p: Parameters | None = None, method: str = "zoh") -> ct.StateSpace:
-    """``Phi, Gamma, H`` of eq. 7.31-7.35: `continuous` sampled with ``c2d`` at ``p.T``."""
-    p = p or Parameters()
+    """``Phi, Gamma, H`` of eq. 7.31-7.35: `continuous` sampled with ``c2d`` at ``p.T``.
+    Computed once per parameter set and method (the designs, the observer, the noise model
+    and the closed loops all start from it); every call returns its own copy."""
+    return _discrete(p or Parameters(), method)
+
+
+@memo(32, copy=True)
+def _discrete(p: Parameters, method: str) -> ct.StateSpace:
     return ct.c2d(continuous(p), p.T, method=method)
 
 

@@ -8,9 +8,9 @@ tested equal to the scalar equations 7.2-7.20. Symbols follow the report: Euler 
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import sympy as sp
+
+from quadmodel.memo import memo
 
 __all__ = ["STATES", "INPUTS", "PARAMETER_SYMBOLS", "C_x", "C_y", "C_z", "bC_e", "eC_b",
            "bH_e", "eH_b", "printed_bC_e", "printed_bH_e", "printed_eH_b",
@@ -73,7 +73,7 @@ def eC_b() -> sp.Matrix:
     return bC_e().T
 
 
-@lru_cache(maxsize=None)
+@memo(None)
 def bH_e() -> sp.ImmutableMatrix:
     """Euler rates to body rates, ``b_omega = bH_e(Theta) Theta_dot``, built as eq. 3.7 does.
 
@@ -86,7 +86,7 @@ def bH_e() -> sp.ImmutableMatrix:
     return sp.ImmutableMatrix(sp.simplify(b_omega.jacobian(rates)))
 
 
-@lru_cache(maxsize=None)
+@memo(None)
 def eH_b() -> sp.ImmutableMatrix:
     """Body rates to Euler rates, ``bH_e^-1``, eq. 3.8 (singular at theta = +-pi/2)."""
     return sp.ImmutableMatrix(sp.simplify(bH_e().inv()))
@@ -187,7 +187,7 @@ def rate_dynamics() -> sp.Matrix:
     ])
 
 
-@lru_cache(maxsize=None)
+@memo(None)
 def state_equations(collective: str = "F_z") -> sp.Matrix:
     """Right-hand side ``f(x, u)`` of the revised nonlinear model (ch. 3.4), 15 states.
 
@@ -212,7 +212,7 @@ def state_equations(collective: str = "F_z") -> sp.Matrix:
 HOVER = {s: 0 for s in STATES}  # eq. 6.3-6.5: angles, rates and velocities zero.
 
 
-@lru_cache(maxsize=None)
+@memo(None)
 def jacobians() -> tuple[sp.Matrix, sp.Matrix]:
     """``(A, B) = (df/dx, df/du)`` at hover (eq. 6.3-6.5) with ``F_z = 0`` (eq. 6.21)."""
     f = state_equations("F_z")

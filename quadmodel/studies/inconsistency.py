@@ -28,12 +28,12 @@ value cannot be reached, or "" where no demonstration holds.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import control as ct
 import numpy as np
 import pandas as pd
 
+from quadmodel.memo import memo
 from quadmodel import published
 from quadmodel.errors import QuadmodelError
 from quadmodel.model.parameters import Parameters
@@ -93,7 +93,7 @@ def z_overshoot_floor(p: Parameters | None = None, taus=LAG_TAUS, delays=LAG_DEL
     return _floor(kp, ki, tuple(taus), tuple(delays))
 
 
-@lru_cache(maxsize=16)
+@memo(16)
 def _floor(kp, ki, taus, delays) -> OvershootFloor:
     grid = [(_overshoot(kp, ki, t, d), t, d) for t in taus for d in delays]
     least, tau, delay = min(grid)
@@ -131,7 +131,7 @@ def settling_band(p: Parameters, seeds=calibrate.SEEDS) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-@lru_cache(maxsize=4)
+@memo(4, copy=True)
 def _settling_band(p: Parameters) -> pd.DataFrame:
     return settling_band(p).set_index(["controller", "axis"])
 

@@ -27,11 +27,11 @@ not the printed ones (ch. 15: the LQ integral action was hand-tuned after the de
 from __future__ import annotations
 
 from dataclasses import replace
-from functools import lru_cache
 
 import numpy as np
 import pandas as pd
 
+from quadmodel.memo import memo
 from quadmodel import published
 from quadmodel.control import lq
 from quadmodel.model.parameters import Parameters
@@ -123,7 +123,7 @@ def _median_cells(seeds, campaigns: list[Campaign]) -> pd.DataFrame:
     return out
 
 
-@lru_cache(maxsize=16)
+@memo(16, copy=True)
 def _held_out(p: Parameters, seeds: tuple, noise: bool) -> pd.DataFrame:
     return _median_cells(seeds, fly(p, seeds, noise=noise))
 
@@ -139,8 +139,8 @@ def held_out(p: Parameters, seeds=SEEDS, *, noise: bool = True) -> pd.DataFrame:
     """The 50 held-out cells for plant `p`: keys (table, controller, axis, direction,
     metric), ``simulated`` (median over `seeds`; inf when most seeds never settle), ``lo`` /
     ``hi`` (range over the seeds), ``flight``, ``tolerance`` (the rule of the module
-    docstring), ``error`` and ``within``. Cached per (plant, seeds, noise): a copy."""
-    return _held_out(p, tuple(seeds), bool(noise)).copy()
+    docstring), ``error`` and ``within``. Memoised per (plant, seeds, noise): a copy."""
+    return _held_out(p, tuple(seeds), bool(noise))
 
 
 def cell_key(table: str, controller: str, axis: str, metric: str, direction: str = ""
