@@ -83,14 +83,16 @@ def _flight_entries() -> dict[str, Callable[[Parameters], Computed]]:
     return out
 
 
-@memo(4)      # 2000 simulated landings: computed once per parameter set
+@memo(4)      # the file at the default plant, else 2000 simulated landings
 def _ch15_landings(p: Parameters) -> Computed:
     """The success rate of ch. 15's attempt, LQ and PID: 1000 seeded descents each of the
     printed controller onto the moving platform without landing logic
-    (`landing_campaign.LandingSetup(supervised=False)`) on the flight twin; the input
+    (`landing_campaign.LandingSetup(supervised=False)`) on the flight twin, read from
+    `LANDING_RESULTS` at the default plant (the same runs), else flown; the input
     tolerance is each rate's distance to its Wilson 95 % lower bound (the Monte Carlo's
     own uncertainty)."""
     from quadmodel.studies import landing_campaign
+    from quadmodel.studies.landing_results import campaign_runs
     from quadmodel.studies.twin import load_twin
 
     rates, spread = [], []
@@ -98,8 +100,9 @@ def _ch15_landings(p: Parameters) -> Computed:
         setup = landing_campaign.LandingSetup(speed=0.3, supervised=False,
                                               controller=controller)
         try:
-            rate = landing_campaign.run_landings(setup, 1000, 0,
-                                                 params=load_twin(base=p)).rate
+            rate = (campaign_runs(LANDING_RESULTS, setup).rate if p == Parameters() else
+                    landing_campaign.run_landings(setup, 1000, 0,
+                                                  params=load_twin(base=p)).rate)
         except landing_campaign.LandingCampaignError:
             # Parameters whose +-10 % masses cannot hover fly no landing: nothing computed
             # (an empty result, which the scorecard shows as deviating, max error None).

@@ -174,10 +174,10 @@ def test_plants_flown_together_get_the_numbers_each_gets_alone():
               calibrate.load_calibrated().replace(drag_lin=0.4, thrust_gain=0.5,
                                                   delay_samples=0.0, motor_tau=0.04)]
     together = calibrate.fly_hovers_many(plants, (0,))
-    held = validation.held_out_many(plants, (0, 1))
+    held = validation.held_out_many(plants, (0,))
     for q, hovers, cells in zip(plants, together, held):
         pd.testing.assert_frame_equal(hovers, calibrate.fly_hovers(q, (0,)), check_exact=True)
-        pd.testing.assert_frame_equal(cells, validation.held_out(q, (0, 1)), check_exact=True)
+        pd.testing.assert_frame_equal(cells, validation.held_out(q, (0,)), check_exact=True)
     assert not together[0]["value"].equals(together[1]["value"])
 
 

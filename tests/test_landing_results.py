@@ -18,7 +18,8 @@ RESULTS = Path(__file__).resolve().parent.parent / "data" / "landing" / "campaig
 #: slice of the file re-flies alone: these lie inside `run_landings`'s chunks
 #: of `LC.CHUNK` and hold runs whose final phase did depend on the batch before (0.3 m/s
 #: run 722, ge_turbulence 1 run 289: their batches ended before their settle time did).
-SLICES = {"0.3 m/s": range(700, 750), "take-off": range(100, 150), "turbulence": range(270, 300)}
+SLICES = {"0.3 m/s": range(700, 750), "take-off": range(100, 150), "turbulence": range(270, 300),
+          "ch. 15 LQ": range(400, 430)}
 
 
 def labels(table: pd.DataFrame) -> pd.DataFrame:
@@ -42,8 +43,9 @@ def test_header_names_command_seed_and_version(campaigns):
 
 
 @pytest.mark.parametrize("fields, name", [(LR.CAMPAIGNS[2], "0.3 m/s"),
-                                          (LR.CAMPAIGNS[5], "take-off")],
-                         ids=["0.3 m/s", "take-off"])
+                                          (LR.CAMPAIGNS[5], "take-off"),
+                                          (LR.CAMPAIGNS[6], "ch. 15 LQ")],
+                         ids=["0.3 m/s", "take-off", "ch. 15 LQ"])
 def test_a_reflown_slice_matches_the_file(campaigns, fields, name):
     _, table = campaigns
     setup, runs = LC.LandingSetup(**fields), SLICES[name]
@@ -159,3 +161,16 @@ def test_the_rate_must_stay_inside_the_files_interval():
 def test_different_runs_are_refused():
     with pytest.raises(LC.LandingCampaignError, match="different runs"):
         LR.compare_runs(_table(5), _table(6))
+
+
+def test_the_scorecard_reads_ch_15_from_the_file_at_the_default_plant(campaigns):
+    # The file's ch. 15 campaigns are the scorecard's runs (re-flown in slices above).
+    from quadmodel import claims
+    from quadmodel.model.parameters import Parameters
+
+    computed = claims.COMPUTE["ch-15-landings"](Parameters())
+    _, table = campaigns
+    for c, rate in zip(("LQ", "PID"), computed.value):
+        runs = table[(table.task == "land") & (table.speed == 0.3) & ~table.supervised
+                     & (table.controller == c)]
+        assert len(runs) == 1000 and rate == runs["success"].mean()

@@ -315,8 +315,10 @@ def test_the_twin_is_the_all_fold_plant_on_the_calibrated_additions():
 def test_the_scorecard_flies_each_held_out_cell_on_the_fold_that_never_saw_it():
     # The scorecard's held-out flight entries are the committed grid's cells of the
     # cross-controller fold's plant: the same numbers validate counts.
-    from quadmodel import claims
+    from quadmodel import scorecard
     from quadmodel.study_claims import HELD_OUT_FOLD, flight_entry_id
+
+    computed = {r.id: r.computed for r in scorecard.cached_scorecard()}
 
     grid = twin.load_grid()
     folds = {r.fold: r for r in twin.load_results()}
@@ -330,6 +332,5 @@ def test_the_scorecard_flies_each_held_out_cell_on_the_fold_that_never_saw_it():
         for _, row in rows.iterrows():
             entry = flight_entry_id(row["table"], controller, row["axis"], row["metric"],
                                     row["direction"])
-            got = claims.COMPUTE[entry](Parameters()).value
-            assert got == pytest.approx(row["simulated"], rel=1e-5), entry
+            assert computed[entry] == pytest.approx(row["simulated"], rel=1e-5), entry
         assert int(rows["within"].sum()) == folds[fold].within
