@@ -7,16 +7,18 @@ linear model's input) or the stick ``S_col`` through the thrust polynomial (eq. 
 the battery discharge of eq. 5.1.
 
 `rhs` is the model as documented and derived (tested against the SymPy equations of
-`quadmodel.model.symbolic`). `open_loop` and `rk4_zoh` integrate it: classical RK4 over
-zero-order-hold sample periods, compiled with numba into one loop per run whose expressions
-are those of `rhs` in the same order (so a run costs microseconds per sample period and its
-numbers do not depend on the rest of its batch). numba is optional (the ``fast`` extra):
-without it the same RK4 runs on `rhs`, the reference the tests hold the compiled loop to.
+`quadmodel.model.symbolic`); its equations are written once, in `derivative`, which `rhs`
+evaluates on numpy arrays and the compiled loops on one run's scalars. `open_loop` and
+`rk4_zoh` integrate it: classical RK4 over zero-order-hold sample periods, compiled with
+numba into one loop per run (so a run costs microseconds per sample period and its numbers
+do not depend on the rest of its batch). numba is optional (the ``fast`` extra): without it
+the same RK4 runs on `rhs`, the reference the tests hold the compiled loop to.
 
 `rk4_zoh_effects` is the same integrator with the plant additions of
 `quadmodel.simulation.disturbances` (external earth-frame forces, horizontal drag, a
-first-order motor lag on the collective): a separate compiled loop, so the idealised
-plant's `rk4_zoh` is untouched by them (same machine code, same numbers).
+first-order motor lag on the collective): its own compiled loop (the lag), the same
+`derivative` with its force and drag terms on, so the idealised plant's numbers are
+untouched by them.
 
 Threads: the compiled loops release the GIL, so `rk4_zoh` and `rk4_zoh_effects` split a
 large batch into row ranges over a few threads (`quadmodel.model.threads`;
@@ -39,7 +41,7 @@ except ImportError:                       # the numpy integrator below is used i
     numba = None
 
 __all__ = ["N_STATES", "COLLECTIVES", "KERNEL_PARAMETERS", "SimulationError", "rhs",
-           "hover_input", "open_loop", "kernel_parameters", "rk4_zoh", "EFFECT_PARAMETERS",
+           "derivative", "hover_input", "open_loop", "kernel_parameters", "rk4_zoh", "EFFECT_PARAMETERS",
            "rk4_zoh_effects", "vicon", "numerical_jacobians", "plant_thrust_coefficients"]
 
 N_STATES = 15
@@ -94,59 +96,76 @@ def rhs(x, u, p: Parameters | None = None, collective: str = "F_z", t=0.0,
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     _check(x, u)
-    phi, theta, psi = x[..., 3], x[..., 4], x[..., 5]
-    v1, v2, v3 = x[..., 6], x[..., 7], x[..., 8]
-    w1, w2, w3 = x[..., 9], x[..., 10], x[..., 11]
-    wd1, wd2, wd3 = x[..., 12], x[..., 13], x[..., 14]
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct_, st = np.cos(theta), np.sin(theta)
-    cp, sp_ = np.cos(psi), np.sin(psi)
-
+    if collective not in COLLECTIVES:
+        raise SimulationError(f"collective must be one of {COLLECTIVES}, got {collective!r}")
+    gain = getattr(p, "thrust_gain", 1.0)
+    thrust = ((p.c0, p.c1, p.c2, p.c3) if collective == "F_z" or np.all(gain == 1.0)
+              else plant_thrust_coefficients(p.c0, p.c1, p.c2, p.c3, p.m, p.g, gain))
+    kl, kq = getattr(p, "drag_lin", 0.0), getattr(p, "drag_quad", 0.0)
+    effects = force is not None or bool(np.any(kl)) or bool(np.any(kq))
+    F = np.zeros(3) if force is None else np.asarray(force, dtype=float)
+    c = (p.g, p.m, p.If, *thrust, p.d1, p.d2, p.d3, p.a1_phi, p.a0_phi, p.b0_phi,
+         p.a1_theta, p.a0_theta, p.b0_theta, p.a1_psi, p.a0_psi, p.b0_psi, kl, kq)
+    k = derivative(tuple(x[..., i] for i in range(N_STATES)), u[..., 0], u[..., 1],
+                   u[..., 2], u[..., 3], F[..., 0], F[..., 1], F[..., 2], t,
+                   collective == "S_col", battery, effects, c)
     dx = np.empty(np.broadcast_shapes(x.shape, u.shape[:-1] + (N_STATES,)))
+    for i in range(N_STATES):
+        dx[..., i] = k[i]
+    return dx
+
+
+def derivative(xs, u0, u1, u2, u3, F1, F2, F3, tj, stick, battery, effects, c):
+    """The plant's ``dx/dt`` (the equations of `rhs`, whose docstring states them) at state
+    `xs` (15 values), inputs ``u0..u3``, earth-frame force ``F1..F3`` [N] and time `tj` [s]:
+    `stick` selects the ``S_col`` collective (else ``F_z``), `battery` its eq. 5.1 offset,
+    `effects` adds the force and the drag. `c` holds the plant's constants: the rows of
+    `KERNEL_PARAMETERS` (eq. A.4's coefficients those the plant flies) and ``drag_lin``,
+    ``drag_quad``. Written once for every path: `rhs` evaluates it on numpy arrays (a
+    batch), the compiled loops on one run's scalars, term by term in the same order, so
+    both round alike. Returns the 15 derivatives."""
+    g, m, If, c0, c1, c2, c3, d1, d2, d3, a1f, a0f, b0f, a1t, a0t, b0t, a1p, a0p, b0p, kl, kq = c
+    v1, v2, v3, w1, w2, w3 = xs[6], xs[7], xs[8], xs[9], xs[10], xs[11]
+    cf, sf = np.cos(xs[3]), np.sin(xs[3])
+    ct_, st = np.cos(xs[4]), np.sin(xs[4])
+    cp, sp_ = np.cos(xs[5]), np.sin(xs[5])
     # eq. 3.6 times v (eC_b = bC_e^T of eq. 3.4, with the (2,1) element as derived).
-    dx[..., 0] = ct_ * cp * v1 + (-cf * sp_ + sf * st * cp) * v2 + (sf * sp_ + cf * st * cp) * v3
-    dx[..., 1] = ct_ * sp_ * v1 + (cf * cp + sf * st * sp_) * v2 + (-sf * cp + cf * st * sp_) * v3
-    dx[..., 2] = -st * v1 + sf * ct_ * v2 + cf * ct_ * v3
+    k0 = ct_ * cp * v1 + (-cf * sp_ + sf * st * cp) * v2 + (sf * sp_ + cf * st * cp) * v3
+    k1 = ct_ * sp_ * v1 + (cf * cp + sf * st * sp_) * v2 + (-sf * cp + cf * st * sp_) * v3
+    k2 = -st * v1 + sf * ct_ * v2 + cf * ct_ * v3
     # eq. 3.9.
     tt = st / ct_
-    dx[..., 3] = w1 + tt * sf * w2 + tt * cf * w3
-    dx[..., 4] = cf * w2 - sf * w3
-    dx[..., 5] = (sf * w2 + cf * w3) / ct_
-
-    if collective == "F_z":
-        rotor_z = u[..., 2] - p.m * p.g
-    elif collective == "S_col":
-        stick = u[..., 2] - forces.battery_offset(t, p) if battery else u[..., 2]
-        gain = getattr(p, "thrust_gain", 1.0)
-        if np.all(gain == 1.0):
-            rotor_z = -forces.thrust(stick, p)
-        else:                       # the same coefficients `kernel_parameters` packs
-            c0, c1, c2, c3 = plant_thrust_coefficients(p.c0, p.c1, p.c2, p.c3, p.m, p.g, gain)
-            rotor_z = -(((c3 * stick + c2) * stick + c1) * stick + c0)
+    k3 = w1 + tt * sf * w2 + tt * cf * w3
+    k4 = cf * w2 - sf * w3
+    k5 = (sf * w2 + cf * w3) / ct_
+    if stick:
+        S = u2
+        if battery:
+            S = u2 - ((d3 * tj + d2) * tj + d1) * tj
+        rotor_z = -(((c3 * S + c2) * S + c1) * S + c0)
     else:
-        raise SimulationError(f"collective must be one of {COLLECTIVES}, got {collective!r}")
+        rotor_z = u2 - m * g
     # Gravity in the body frame is the third column of bC_e times m g (eq. 3.25).
-    dx[..., 6] = -p.g * st - (w2 * v3 - w3 * v2)
-    dx[..., 7] = p.g * sf * ct_ - (w3 * v1 - w1 * v3)
-    dx[..., 8] = p.g * cf * ct_ + (rotor_z + p.If * v3) / p.m - (w1 * v2 - w2 * v1)
-    kl, kq = getattr(p, "drag_lin", 0.0), getattr(p, "drag_quad", 0.0)
-    if force is not None or np.any(kl) or np.any(kq):
-        F = np.zeros(3) if force is None else np.asarray(force, dtype=float)
-        F1, F2, F3 = F[..., 0], F[..., 1], F[..., 2]
-        # bC_e F: the transpose of the eC_b rows above. Same order as the compiled loop.
+    k6 = -g * st - (w2 * v3 - w3 * v2)
+    k7 = g * sf * ct_ - (w3 * v1 - w1 * v3)
+    k8 = g * cf * ct_ + (rotor_z + If * v3) / m - (w1 * v2 - w2 * v1)
+    if effects:
+        # bC_e F: the transpose of the eC_b rows above.
         fb1 = ct_ * cp * F1 + ct_ * sp_ * F2 - st * F3
         fb2 = (-cf * sp_ + sf * st * cp) * F1 + (cf * cp + sf * st * sp_) * F2 + sf * ct_ * F3
         fb3 = (sf * sp_ + cf * st * cp) * F1 + (-sf * cp + cf * st * sp_) * F2 + cf * ct_ * F3
         drag = kl + kq * np.sqrt(v1 * v1 + v2 * v2)
-        dx[..., 6] = dx[..., 6] + (fb1 - drag * v1) / p.m
-        dx[..., 7] = dx[..., 7] + (fb2 - drag * v2) / p.m
-        dx[..., 8] = dx[..., 8] + fb3 / p.m
+        k6 = k6 + (fb1 - drag * v1) / m
+        k7 = k7 + (fb2 - drag * v2) / m
+        k8 = k8 + fb3 / m
+    k12 = -a1f * xs[12] - a0f * w1 + b0f * u0
+    k13 = -a1t * xs[13] - a0t * w2 + b0t * u1
+    k14 = -a1p * xs[14] - a0p * w3 + b0p * u3
+    return (k0, k1, k2, k3, k4, k5, k6, k7, k8, xs[12], xs[13], xs[14], k12, k13, k14)
 
-    dx[..., 9], dx[..., 10], dx[..., 11] = wd1, wd2, wd3
-    dx[..., 12] = -p.a1_phi * wd1 - p.a0_phi * w1 + p.b0_phi * u[..., 0]
-    dx[..., 13] = -p.a1_theta * wd2 - p.a0_theta * w2 + p.b0_theta * u[..., 1]
-    dx[..., 14] = -p.a1_psi * wd3 - p.a0_psi * w3 + p.b0_psi * u[..., 3]
-    return dx
+
+#: The compiled loops' name for `derivative` (rebound to its compiled form below).
+_derivative = derivative
 
 
 def hover_input(p: Parameters | None = None, collective: str = "F_z") -> np.ndarray:
@@ -271,100 +290,31 @@ def _rk4_zoh_numpy(x, u, P, h, substeps, t0, stick, battery, out) -> None:
 
 
 def _rk4_zoh_kernel(x, u, P, h, substeps, t0, stick, battery, out, lo, hi):
-    # One run at a time, all 15 states in local variables: the trigonometric functions are
-    # evaluated once per RK4 stage and nothing is allocated per step. The expressions are
-    # `rhs` term by term, in the same order, so the rounding is that of the numpy path. Each
-    # run's numbers depend on that run only, whatever the batch (runs never mix). Rows
-    # lo..hi-1 only: threads run disjoint ranges of one batch.
+    # One run at a time, the state and the stages in tuples (registers, not memory): each
+    # RK4 stage is `derivative` on the run's scalars, in `rhs`'s order, so the rounding is
+    # that of the numpy path. Each run's numbers depend on that run only, whatever the
+    # batch (runs never mix). Rows lo..hi-1 only: threads run disjoint ranges of one batch.
     N = u.shape[0]
-    k = np.empty((4, 15))
-    s = np.empty(15)
-    xs = np.empty(15)
     for b in range(lo, hi):
-        g = P[0, b]
-        m = P[1, b]
-        If = P[2, b]
-        c0 = P[3, b]
-        c1 = P[4, b]
-        c2 = P[5, b]
-        c3 = P[6, b]
-        d1 = P[7, b]
-        d2 = P[8, b]
-        d3 = P[9, b]
-        a1f = P[10, b]
-        a0f = P[11, b]
-        b0f = P[12, b]
-        a1t = P[13, b]
-        a0t = P[14, b]
-        b0t = P[15, b]
-        a1p = P[16, b]
-        a0p = P[17, b]
-        b0p = P[18, b]
+        c = (P[0, b], P[1, b], P[2, b], P[3, b], P[4, b], P[5, b], P[6, b], P[7, b], P[8, b],
+             P[9, b], P[10, b], P[11, b], P[12, b], P[13, b], P[14, b], P[15, b], P[16, b],
+             P[17, b], P[18, b], 0.0, 0.0)
+        s = (x[b, 0], x[b, 1], x[b, 2], x[b, 3], x[b, 4], x[b, 5], x[b, 6], x[b, 7], x[b, 8],
+             x[b, 9], x[b, 10], x[b, 11], x[b, 12], x[b, 13], x[b, 14])
         for i in range(15):
-            s[i] = x[b, i]
-            out[0, b, i] = s[i]
+            out[0, b, i] = x[b, i]
         t = t0
         for n in range(N):
-            u0 = u[n, b, 0]
-            u1 = u[n, b, 1]
-            u2 = u[n, b, 2]
-            u3 = u[n, b, 3]
+            u0, u1, u2, u3 = u[n, b, 0], u[n, b, 1], u[n, b, 2], u[n, b, 3]
             for _ in range(substeps):
-                for j in range(4):
-                    if j == 0:
-                        for i in range(15):
-                            xs[i] = s[i]
-                        tj = t
-                    elif j < 3:
-                        for i in range(15):
-                            xs[i] = s[i] + 0.5 * h * k[j - 1, i]
-                        tj = t + 0.5 * h
-                    else:
-                        for i in range(15):
-                            xs[i] = s[i] + h * k[2, i]
-                        tj = t + h
-                    phi = xs[3]
-                    theta = xs[4]
-                    psi = xs[5]
-                    v1 = xs[6]
-                    v2 = xs[7]
-                    v3 = xs[8]
-                    w1 = xs[9]
-                    w2 = xs[10]
-                    w3 = xs[11]
-                    cf = np.cos(phi)
-                    sf = np.sin(phi)
-                    ct_ = np.cos(theta)
-                    st = np.sin(theta)
-                    cp = np.cos(psi)
-                    sp_ = np.sin(psi)
-                    k[j, 0] = (ct_ * cp * v1 + (-cf * sp_ + sf * st * cp) * v2
-                               + (sf * sp_ + cf * st * cp) * v3)
-                    k[j, 1] = (ct_ * sp_ * v1 + (cf * cp + sf * st * sp_) * v2
-                               + (-sf * cp + cf * st * sp_) * v3)
-                    k[j, 2] = -st * v1 + sf * ct_ * v2 + cf * ct_ * v3
-                    tt = st / ct_
-                    k[j, 3] = w1 + tt * sf * w2 + tt * cf * w3
-                    k[j, 4] = cf * w2 - sf * w3
-                    k[j, 5] = (sf * w2 + cf * w3) / ct_
-                    if stick:
-                        S = u2
-                        if battery:
-                            S = u2 - ((d3 * tj + d2) * tj + d1) * tj
-                        rotor_z = -(((c3 * S + c2) * S + c1) * S + c0)
-                    else:
-                        rotor_z = u2 - m * g
-                    k[j, 6] = -g * st - (w2 * v3 - w3 * v2)
-                    k[j, 7] = g * sf * ct_ - (w3 * v1 - w1 * v3)
-                    k[j, 8] = g * cf * ct_ + (rotor_z + If * v3) / m - (w1 * v2 - w2 * v1)
-                    k[j, 9] = xs[12]
-                    k[j, 10] = xs[13]
-                    k[j, 11] = xs[14]
-                    k[j, 12] = -a1f * xs[12] - a0f * w1 + b0f * u0
-                    k[j, 13] = -a1t * xs[13] - a0t * w2 + b0t * u1
-                    k[j, 14] = -a1p * xs[14] - a0p * w3 + b0p * u3
-                for i in range(15):
-                    s[i] = s[i] + (h / 6.0) * (k[0, i] + 2 * k[1, i] + 2 * k[2, i] + k[3, i])
+                k1 = _derivative(s, u0, u1, u2, u3, 0.0, 0.0, 0.0, t, stick, battery, False, c)
+                k2 = _derivative(_stage_point(s, 0.5 * h, k1), u0, u1, u2, u3, 0.0, 0.0, 0.0,
+                                 t + 0.5 * h, stick, battery, False, c)
+                k3 = _derivative(_stage_point(s, 0.5 * h, k2), u0, u1, u2, u3, 0.0, 0.0, 0.0,
+                                 t + 0.5 * h, stick, battery, False, c)
+                k4 = _derivative(_stage_point(s, h, k3), u0, u1, u2, u3, 0.0, 0.0, 0.0, t + h,
+                                 stick, battery, False, c)
+                s = _rk4_update(s, h / 6.0, k1, k2, k3, k4)
                 t += h
             for i in range(15):
                 out[n + 1, b, i] = s[i]
@@ -437,41 +387,6 @@ def _rk4_effects_numpy(x, u, f, P, E, lag, h, substeps, t0, stick, battery, out)
         out[k + 1] = x
 
 
-def _effects_derivative(xs, u0, u1, u2, u3, F1, F2, F3, tj, stick, battery, c):
-    # `rhs` with `force` and drag at the stage point `xs` (a 15-tuple), term by term in
-    # `_rk4_effects_numpy`'s order; `c` the run's constants (`_rk4_effects_kernel`).
-    g, m, If, c0, c1, c2, c3, d1, d2, d3, a1f, a0f, b0f, a1t, a0t, b0t, a1p, a0p, b0p, kl, kq = c
-    v1, v2, v3, w1, w2, w3 = xs[6], xs[7], xs[8], xs[9], xs[10], xs[11]
-    cf, sf = np.cos(xs[3]), np.sin(xs[3])
-    ct_, st = np.cos(xs[4]), np.sin(xs[4])
-    cp, sp_ = np.cos(xs[5]), np.sin(xs[5])
-    k0 = ct_ * cp * v1 + (-cf * sp_ + sf * st * cp) * v2 + (sf * sp_ + cf * st * cp) * v3
-    k1 = ct_ * sp_ * v1 + (cf * cp + sf * st * sp_) * v2 + (-sf * cp + cf * st * sp_) * v3
-    k2 = -st * v1 + sf * ct_ * v2 + cf * ct_ * v3
-    tt = st / ct_
-    k3 = w1 + tt * sf * w2 + tt * cf * w3
-    k4 = cf * w2 - sf * w3
-    k5 = (sf * w2 + cf * w3) / ct_
-    if stick:
-        S = u2
-        if battery:
-            S = u2 - ((d3 * tj + d2) * tj + d1) * tj
-        rotor_z = -(((c3 * S + c2) * S + c1) * S + c0)
-    else:
-        rotor_z = u2 - m * g
-    fb1 = ct_ * cp * F1 + ct_ * sp_ * F2 - st * F3
-    fb2 = (-cf * sp_ + sf * st * cp) * F1 + (cf * cp + sf * st * sp_) * F2 + sf * ct_ * F3
-    fb3 = (sf * sp_ + cf * st * cp) * F1 + (-sf * cp + cf * st * sp_) * F2 + cf * ct_ * F3
-    drag = kl + kq * np.sqrt(v1 * v1 + v2 * v2)
-    k6 = -g * st - (w2 * v3 - w3 * v2) + (fb1 - drag * v1) / m
-    k7 = g * sf * ct_ - (w3 * v1 - w1 * v3) + (fb2 - drag * v2) / m
-    k8 = g * cf * ct_ + (rotor_z + If * v3) / m - (w1 * v2 - w2 * v1) + fb3 / m
-    k12 = -a1f * xs[12] - a0f * w1 + b0f * u0
-    k13 = -a1t * xs[13] - a0t * w2 + b0t * u1
-    k14 = -a1p * xs[14] - a0p * w3 + b0p * u3
-    return (k0, k1, k2, k3, k4, k5, k6, k7, k8, xs[12], xs[13], xs[14], k12, k13, k14)
-
-
 def _stage_point(s, a, k):
     """``s + a k`` for 15-tuples (the RK4 stage points)."""
     return (s[0] + a * k[0], s[1] + a * k[1], s[2] + a * k[2], s[3] + a * k[3],
@@ -481,7 +396,7 @@ def _stage_point(s, a, k):
 
 
 def _rk4_update(s, a, k1, k2, k3, k4):
-    """``s + a (k1 + 2 k2 + 2 k3 + k4)`` for 15-tuples, in `_rk4_zoh_kernel`'s order."""
+    """``s + a (k1 + 2 k2 + 2 k3 + k4)`` for 15-tuples, in the numpy RK4's order."""
     return (s[0] + a * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
             s[1] + a * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]),
             s[2] + a * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2]),
@@ -499,11 +414,18 @@ def _rk4_update(s, a, k1, k2, k3, k4):
             s[14] + a * (k1[14] + 2 * k2[14] + 2 * k3[14] + k4[14]))
 
 
+if numba is not None:
+    # The helpers compiled: both loops call them as compiled functions (inlined).
+    _derivative, _stage_point, _rk4_update = (
+        numba.njit(cache=True, inline="always", error_model="numpy")(fn)
+        for fn in (derivative, _stage_point, _rk4_update))
+
+
 def _rk4_effects_kernel(x, u, f, P, E, lag, h, substeps, t0, stick, battery, out, lo, hi):
-    # `_rk4_zoh_kernel` plus the terms of `rhs`'s `force` and drag and the lagged collective,
-    # in `_rk4_effects_numpy`'s order (so both give the same rounding). The state and the
-    # stages are tuples (registers, not memory); the lag's exp factors depend only on
-    # (substep, stage, tau), so they are computed once per distinct tau, not per step.
+    # `_rk4_zoh_kernel` with `derivative`'s force and drag terms and the lagged collective,
+    # in `_rk4_effects_numpy`'s order (so both give the same rounding); the lag's exp
+    # factors depend only on (substep, stage, tau), so they are computed once per distinct
+    # tau, not per step.
     # Rows lo..hi-1 only (see `_rk4_zoh_kernel`).
     N = u.shape[0]
     cs = np.array([0.0, 0.5, 0.5, 1.0])
@@ -538,13 +460,13 @@ def _rk4_effects_kernel(x, u, f, P, E, lag, h, substeps, t0, stick, battery, out
                     ud = ucmd + (held - ucmd) * decay[ii, 3]
                 else:
                     ua = ub = uc = ud = ucmd
-                k1 = _effects_derivative(s, u0, u1, ua, u3, F1, F2, F3, t, stick, battery, c)
-                k2 = _effects_derivative(_stage_point(s, 0.5 * h, k1), u0, u1, ub, u3, F1, F2,
-                                         F3, t + 0.5 * h, stick, battery, c)
-                k3 = _effects_derivative(_stage_point(s, 0.5 * h, k2), u0, u1, uc, u3, F1, F2,
-                                         F3, t + 0.5 * h, stick, battery, c)
-                k4 = _effects_derivative(_stage_point(s, h, k3), u0, u1, ud, u3, F1, F2, F3,
-                                         t + h, stick, battery, c)
+                k1 = _derivative(s, u0, u1, ua, u3, F1, F2, F3, t, stick, battery, True, c)
+                k2 = _derivative(_stage_point(s, 0.5 * h, k1), u0, u1, ub, u3, F1, F2, F3,
+                                 t + 0.5 * h, stick, battery, True, c)
+                k3 = _derivative(_stage_point(s, 0.5 * h, k2), u0, u1, uc, u3, F1, F2, F3,
+                                 t + 0.5 * h, stick, battery, True, c)
+                k4 = _derivative(_stage_point(s, h, k3), u0, u1, ud, u3, F1, F2, F3, t + h,
+                                 stick, battery, True, c)
                 s = _rk4_update(s, h / 6.0, k1, k2, k3, k4)
                 t += h
             if inv_tau > 0:
@@ -555,11 +477,6 @@ def _rk4_effects_kernel(x, u, f, P, E, lag, h, substeps, t0, stick, battery, out
                 out[n + 1, b, i] = s[i]
 
 
-if numba is not None:
-    # The helpers compiled first: the kernel calls them as compiled functions (inlined).
-    _effects_derivative, _stage_point, _rk4_update = (
-        numba.njit(cache=True, inline="always", error_model="numpy")(fn)
-        for fn in (_effects_derivative, _stage_point, _rk4_update))
 _rk4_effects_compiled = (numba.njit(cache=True, nogil=True, error_model="numpy")(
     _rk4_effects_kernel) if numba is not None else None)
 
