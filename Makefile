@@ -138,7 +138,9 @@ landing-results: venv
 	version = "$(shell git rev-parse --short HEAD)"; \
 	LR.write_campaigns("data/landing/campaigns.csv", 1000, 0, version=version, executor=pool); \
 	LR.write_campaigns("data/landing/turbulence.csv", 300, 0, version=version, executor=pool, \
-	                   campaigns=LR.TURBULENCE_CAMPAIGNS, name="TURBULENCE_CAMPAIGNS")'
+	                   campaigns=LR.TURBULENCE_CAMPAIGNS, name="TURBULENCE_CAMPAIGNS"); \
+	LR.write_campaigns("data/landing/ensemble.csv", 200, 0, version=version, executor=pool, \
+	                   campaigns=LR.ensemble_campaigns(), name="ensemble_campaigns()")'
 
 # pytest-xdist: one worker per core; TEST_WORKERS=1 runs in one process (-n 0). worksteal:
 # a worker that runs out takes tests queued for the other, so neither idles at the end.

@@ -174,3 +174,21 @@ def test_the_scorecard_reads_ch_15_from_the_file_at_the_default_plant(campaigns)
         runs = table[(table.task == "land") & (table.speed == 0.3) & ~table.supervised
                      & (table.controller == c)]
         assert len(runs) == 1000 and rate == runs["success"].mean()
+
+
+def test_the_ensemble_file_holds_every_plant_and_a_slice_reflies():
+    from quadmodel.studies import twin
+
+    path = RESULTS.parent / "ensemble.csv"
+    meta, table = LR.read_campaigns(path)
+    n = len(twin.load_ensemble_table())
+    assert meta["runs"] == "200" and meta["code version"]
+    assert sorted(table["plant"].unique()) == list(range(n)) and len(table) == 200 * n
+    setup, plant, runs = LC.LandingSetup(speed=0.3), 7, range(180, 200)
+    mine = LR.campaign_runs(path, setup, plant=plant).table.iloc[runs.start:runs.stop]
+    flown = LC.fly_landings(setup, runs, 0, params=twin.load_ensemble()[plant]).table
+    mine = mine[list(flown.columns)].reset_index(drop=True)
+    assert mine["run"].tolist() == list(runs)
+    assert LR.compare_runs(mine, flown).problems() == []
+    with pytest.raises(LC.LandingCampaignError, match="pass plant"):
+        LR.campaign_runs(path, setup)

@@ -20,7 +20,8 @@ from quadmodel.studies.landing_campaign import (CONTROLLERS, SPEEDS, LandingCamp
                                                 LandingRuns, LandingSetup, run_landings)
 from quadmodel.studies.twin import load_twin
 
-__all__ = ["CAMPAIGNS", "TURBULENCE_CAMPAIGNS", "campaign_tables", "write_campaigns",
+__all__ = ["CAMPAIGNS", "TURBULENCE_CAMPAIGNS", "ensemble_campaigns", "campaign_tables",
+           "write_campaigns",
            "read_campaigns", "campaign_runs", "ROUNDING_ATOL", "MAX_CHANGED_RUNS", "EDGE",
            "EVENTS", "MEASURES", "edge_distance", "SliceComparison", "compare_runs"]
 
@@ -33,24 +34,44 @@ CAMPAIGNS = (*({"speed": v} for v in SPEEDS), {"speed": 0.3, "task": "take-off"}
 TURBULENCE_CAMPAIGNS = tuple({"speed": 0.3, "supervised": s, "ge_turbulence": g}
                              for g in (0.0, 1.0, 3.0, 10.0) for s in (False, True))
 _KEYS = ("task", "speed", "supervised", "controller")
+#: The fields of a campaign that choose its plant rather than its setup (file columns).
+_PLANT_KEYS = ("ge_turbulence", "plant")
+
+
+def ensemble_campaigns(speed: float = 0.3) -> tuple[dict, ...]:
+    """Notebook 16.5.5: the ch. 16 system at `speed` on every plant of the flight twin's
+    ensemble (`twin.load_ensemble`; ``plant`` is its row), the plants the flights cannot
+    tell apart."""
+    from quadmodel.studies.twin import load_ensemble_table
+
+    return tuple({"speed": speed, "plant": i} for i in range(len(load_ensemble_table())))
 
 
 def campaign_tables(runs=1000, seed: int = 0, *, executor=None, campaigns=CAMPAIGNS
                     ) -> pd.DataFrame:
     """Every run of every `campaigns` entry (`run_landings`, `runs` seeded by `seed`; an
-    entry's ``ge_turbulence`` flies the flight twin with it, and is then a column): one
-    row per run, its setup's task, speed, supervised and controller first."""
+    entry's ``ge_turbulence`` flies the flight twin with it, its ``plant`` the ensemble's
+    plant of that row (`twin.load_ensemble`); either is then a column): one row per run, its
+    setup's task, speed, supervised and controller first."""
+    from quadmodel.studies.twin import load_ensemble
+
+    ensemble = None
     out = []
     for fields in campaigns:
         fields = dict(fields)
-        extra = {"ge_turbulence": fields.pop("ge_turbulence")} if "ge_turbulence" in fields \
-            else {}
-        params = load_twin().replace(**extra) if extra else None
+        extra = {k: fields.pop(k) for k in _PLANT_KEYS if k in fields}
+        params = None
+        if "plant" in extra:
+            ensemble = load_ensemble() if ensemble is None else ensemble
+            params = ensemble[int(extra["plant"])]
+        if "ge_turbulence" in extra:
+            params = (load_twin() if params is None else params).replace(
+                ge_turbulence=extra["ge_turbulence"])
         setup = LandingSetup(**fields)
         table = run_landings(setup, runs, seed, params=params, executor=executor).table
         out.append(table.assign(**{k: getattr(setup, k) for k in _KEYS}, **extra))
     frame = pd.concat(out, ignore_index=True)
-    keys = [k for k in (*_KEYS, "ge_turbulence") if k in frame]
+    keys = [k for k in (*_KEYS, *_PLANT_KEYS) if k in frame]
     return frame[[*keys, *(c for c in frame.columns if c not in keys)]]
 
 
@@ -82,27 +103,29 @@ def read_campaigns(path) -> tuple[dict, pd.DataFrame]:
     return meta, pd.read_csv(path, comment="#")
 
 
-def campaign_runs(path, setup: LandingSetup, ge_turbulence: float | None = None
-                  ) -> LandingRuns:
-    """The runs of `setup` (and `ge_turbulence`, in a file of `TURBULENCE_CAMPAIGNS`) in a
-    `write_campaigns` file, as `fly_landings` gave them. A file of several ``ge_turbulence``
-    needs one: without it a setup's runs would repeat once per strength."""
+def campaign_runs(path, setup: LandingSetup, ge_turbulence: float | None = None,
+                  plant: int | None = None) -> LandingRuns:
+    """The runs of `setup` (and `ge_turbulence`, in a file of `TURBULENCE_CAMPAIGNS`, or the
+    ensemble's `plant`, in one of `ensemble_campaigns`) in a `write_campaigns` file, as
+    `fly_landings` gave them. A file of several strengths or plants needs one: without it a
+    setup's runs would repeat once per strength or plant."""
     meta, frame = read_campaigns(path)
     mine = np.ones(len(frame), dtype=bool)
     for k in _KEYS:
         mine &= (frame[k] == getattr(setup, k)).to_numpy()
-    if "ge_turbulence" in frame:
-        if ge_turbulence is None:
-            raise LandingCampaignError(f"{path} holds runs at ge_turbulence "
-                                       f"{sorted(frame['ge_turbulence'].unique().tolist())}: "
-                                       "pass ge_turbulence to choose one")
-        mine &= (frame["ge_turbulence"] == ge_turbulence).to_numpy()
-    elif ge_turbulence is not None:
-        mine[:] = False
+    for k, wanted in zip(_PLANT_KEYS, (ge_turbulence, plant)):
+        if k in frame:
+            if wanted is None:
+                raise LandingCampaignError(f"{path} holds runs at {k} "
+                                           f"{sorted(frame[k].unique().tolist())}: pass {k} "
+                                           "to choose one")
+            mine &= (frame[k] == wanted).to_numpy()
+        elif wanted is not None:
+            mine[:] = False
     if not mine.any():
         raise LandingCampaignError(f"{path} holds no runs of {setup}; its campaigns are "
                                    "landing_results.CAMPAIGNS (make landing-results)")
-    table = frame[mine].drop(columns=[k for k in (*_KEYS, "ge_turbulence") if k in frame])
+    table = frame[mine].drop(columns=[k for k in (*_KEYS, *_PLANT_KEYS) if k in frame])
     table = table.reset_index(drop=True)
     return LandingRuns(setup, int(meta["seed"]), table)
 
