@@ -140,7 +140,9 @@ landing-results: venv
 	LR.write_campaigns("data/landing/turbulence.csv", 300, 0, version=version, executor=pool, \
 	                   campaigns=LR.TURBULENCE_CAMPAIGNS, name="TURBULENCE_CAMPAIGNS"); \
 	LR.write_campaigns("data/landing/ensemble.csv", 200, 0, version=version, executor=pool, \
-	                   campaigns=LR.ensemble_campaigns(), name="ensemble_campaigns()")'
+	                   campaigns=LR.ensemble_campaigns(), name="ensemble_campaigns()"); \
+	LR.write_campaigns("data/landing/variants.csv", 200, 0, version=version, executor=pool, \
+	                   campaigns=LR.VARIANT_CAMPAIGNS, name="VARIANT_CAMPAIGNS")'
 
 # pytest-xdist: one worker per core; TEST_WORKERS=1 runs in one process (-n 0). worksteal:
 # a worker that runs out takes tests queued for the other, so neither idles at the end.

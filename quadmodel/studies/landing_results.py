@@ -20,7 +20,8 @@ from quadmodel.studies.landing_campaign import (CONTROLLERS, SPEEDS, LandingCamp
                                                 LandingRuns, LandingSetup, run_landings)
 from quadmodel.studies.twin import load_twin
 
-__all__ = ["CAMPAIGNS", "TURBULENCE_CAMPAIGNS", "ensemble_campaigns", "campaign_tables",
+__all__ = ["CAMPAIGNS", "TURBULENCE_CAMPAIGNS", "ensemble_campaigns", "VARIANTS",
+           "variant_plant", "VARIANT_CAMPAIGNS", "campaign_tables",
            "write_campaigns",
            "read_campaigns", "campaign_runs", "ROUNDING_ATOL", "MAX_CHANGED_RUNS", "EDGE",
            "EVENTS", "MEASURES", "edge_distance", "SliceComparison", "compare_runs"]
@@ -35,7 +36,27 @@ TURBULENCE_CAMPAIGNS = tuple({"speed": 0.3, "supervised": s, "ge_turbulence": g}
                              for g in (0.0, 1.0, 3.0, 10.0) for s in (False, True))
 _KEYS = ("task", "speed", "supervised", "controller")
 #: The fields of a campaign that choose its plant rather than its setup (file columns).
-_PLANT_KEYS = ("ge_turbulence", "plant")
+_PLANT_KEYS = ("ge_turbulence", "plant", "variant")
+#: Notebook 16.5's plant variants: the flight twin with the named additions set back to the
+#: report model's values (`Parameters()`), and the plant fitted to Table 14.1 alone (None).
+VARIANTS = {"flight twin": (), "without drag": ("drag_lin",),
+            "without thrust gain": ("thrust_gain",), "without motor lag": ("motor_tau",),
+            "plant of Table 14.1 alone": None}
+#: The ch. 16 system at 0.3 m/s on each of `VARIANTS`.
+VARIANT_CAMPAIGNS = tuple({"speed": 0.3, "variant": name} for name in VARIANTS)
+
+
+def variant_plant(name: str):
+    """The plant of `VARIANTS` entry `name` (`Parameters`)."""
+    from quadmodel.model.parameters import Parameters
+    from quadmodel.studies.calibrate import load_calibrated
+
+    if name not in VARIANTS:
+        raise LandingCampaignError(f"variant must be one of {list(VARIANTS)}, got {name!r}")
+    if VARIANTS[name] is None:
+        return load_calibrated()
+    report = Parameters()
+    return load_twin().replace(**{k: getattr(report, k) for k in VARIANTS[name]})
 
 
 def ensemble_campaigns(speed: float = 0.3) -> tuple[dict, ...]:
@@ -51,8 +72,9 @@ def campaign_tables(runs=1000, seed: int = 0, *, executor=None, campaigns=CAMPAI
                     ) -> pd.DataFrame:
     """Every run of every `campaigns` entry (`run_landings`, `runs` seeded by `seed`; an
     entry's ``ge_turbulence`` flies the flight twin with it, its ``plant`` the ensemble's
-    plant of that row (`twin.load_ensemble`); either is then a column): one row per run, its
-    setup's task, speed, supervised and controller first."""
+    plant of that row (`twin.load_ensemble`), its ``variant`` that `variant_plant`; each is
+    then a column): one row per run, its setup's task, speed, supervised and controller
+    first."""
     from quadmodel.studies.twin import load_ensemble
 
     ensemble = None
@@ -64,6 +86,8 @@ def campaign_tables(runs=1000, seed: int = 0, *, executor=None, campaigns=CAMPAI
         if "plant" in extra:
             ensemble = load_ensemble() if ensemble is None else ensemble
             params = ensemble[int(extra["plant"])]
+        if "variant" in extra:
+            params = variant_plant(extra["variant"])
         if "ge_turbulence" in extra:
             params = (load_twin() if params is None else params).replace(
                 ge_turbulence=extra["ge_turbulence"])
@@ -104,16 +128,17 @@ def read_campaigns(path) -> tuple[dict, pd.DataFrame]:
 
 
 def campaign_runs(path, setup: LandingSetup, ge_turbulence: float | None = None,
-                  plant: int | None = None) -> LandingRuns:
+                  plant: int | None = None, variant: str | None = None) -> LandingRuns:
     """The runs of `setup` (and `ge_turbulence`, in a file of `TURBULENCE_CAMPAIGNS`, or the
-    ensemble's `plant`, in one of `ensemble_campaigns`) in a `write_campaigns` file, as
-    `fly_landings` gave them. A file of several strengths or plants needs one: without it a
-    setup's runs would repeat once per strength or plant."""
+    ensemble's `plant`, in one of `ensemble_campaigns`, or the `variant`, in one of
+    `VARIANT_CAMPAIGNS`) in a `write_campaigns` file, as `fly_landings` gave them. A file of
+    several strengths, plants or variants needs one: without it a setup's runs would repeat
+    once per strength, plant or variant."""
     meta, frame = read_campaigns(path)
     mine = np.ones(len(frame), dtype=bool)
     for k in _KEYS:
         mine &= (frame[k] == getattr(setup, k)).to_numpy()
-    for k, wanted in zip(_PLANT_KEYS, (ge_turbulence, plant)):
+    for k, wanted in zip(_PLANT_KEYS, (ge_turbulence, plant, variant)):
         if k in frame:
             if wanted is None:
                 raise LandingCampaignError(f"{path} holds runs at {k} "
