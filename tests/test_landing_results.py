@@ -192,3 +192,18 @@ def test_the_ensemble_file_holds_every_plant_and_a_slice_reflies():
     assert LR.compare_runs(mine, flown).problems() == []
     with pytest.raises(LC.LandingCampaignError, match="pass plant"):
         LR.campaign_runs(path, setup)
+
+
+def test_the_variants_file_holds_every_variant_and_a_slice_reflies():
+    path = RESULTS.parent / "variants.csv"
+    meta, table = LR.read_campaigns(path)
+    assert meta["runs"] == "200" and meta["code version"]
+    assert list(dict.fromkeys(table["variant"])) == list(LR.VARIANTS)
+    setup, runs = LC.LandingSetup(speed=0.3), range(190, 200)
+    mine = LR.campaign_runs(path, setup, variant="without drag").table.iloc[190:200]
+    flown = LC.fly_landings(setup, runs, 0, params=LR.variant_plant("without drag")).table
+    assert LR.compare_runs(mine[list(flown.columns)].reset_index(drop=True),
+                           flown).problems() == []
+    assert LR.variant_plant("without drag").drag_lin == 0 < LR.variant_plant("flight twin").drag_lin
+    with pytest.raises(LC.LandingCampaignError, match="variant must be one of"):
+        LR.variant_plant("no such plant")
