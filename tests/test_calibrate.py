@@ -162,23 +162,23 @@ def test_the_flight_tolerance_is_half_the_sibling_spread_or_20_percent():
     assert set(CONTROLLERS) == {"PID", "LQ"}
 
 
-@pytest.mark.slow
 def test_plants_flown_together_get_the_numbers_each_gets_alone():
-    # Common random numbers in one batch (fly_hovers_many, validation.fly_many): each
-    # plant's statistics are bit for bit those of flying it alone.
-    import pandas as pd
-
+    # Common random numbers in one batch (validation.fly_many, as calibrate.fly_hovers_many):
+    # each plant's runs are bit for bit those of flying it alone. (The hovers' batches are
+    # checked by tests/test_twin.py: a member flown alone against its cells flown in 8s.)
     from quadmodel.studies import validation
 
     plants = [calibrate.load_calibrated(),
               calibrate.load_calibrated().replace(drag_lin=0.4, thrust_gain=0.5,
                                                   delay_samples=0.0, motor_tau=0.04)]
-    together = calibrate.fly_hovers_many(plants, (0,))
-    held = validation.held_out_many(plants, (0,))
-    for q, hovers, cells in zip(plants, together, held):
-        pd.testing.assert_frame_equal(hovers, calibrate.fly_hovers(q, (0,)), check_exact=True)
-        pd.testing.assert_frame_equal(cells, validation.held_out(q, (0,)), check_exact=True)
-    assert not together[0]["value"].equals(together[1]["value"])
+    together = validation.fly_many(plants, (0,), tests=(3,))
+    for q, campaigns in zip(plants, together):
+        alone = validation.fly(q, (0,), tests=(3,))[0]
+        for key, run in campaigns[0].runs.items():
+            np.testing.assert_array_equal(run.x, alone.runs[key].x)
+            np.testing.assert_array_equal(run.u, alone.runs[key].u)
+    first, second = (c[0].runs[(3, "LQ")].x for c in together)
+    assert not np.array_equal(first, second)
 
 
 def test_plants_of_other_designs_are_not_flown_in_one_batch():
