@@ -15,8 +15,8 @@ from quadmodel.computed import Computed
 from quadmodel.model.parameters import Parameters
 from quadmodel.published import DATA
 
-__all__ = ["HELD_OUT_FOLD", "flight_entry_id", "LANDING_GOALS", "LANDING_RESULTS", "TWIN_CROSS_GOAL",
-           "ENTRIES"]
+__all__ = ["HELD_OUT_FOLD", "flight_entry_id", "LANDING_GOALS", "LANDING_RESULTS",
+           "TWIN_CROSS_GOAL", "ENTRIES"]
 
 
 # --- ch. 14: the flight twin (quadmodel.studies.twin) against the flights ------------------
@@ -83,26 +83,39 @@ def _flight_entries() -> dict[str, Callable[[Parameters], Computed]]:
     return out
 
 
+#: The committed landing Monte Carlo of notebook 16.5 (`make landing-results`, seed 0,
+#: 1000 runs per campaign; tests/test_landing_results.py re-flies slices bit for bit).
+LANDING_RESULTS = DATA / "landing" / "campaigns.csv"
+
+
+def _landing_rate(setup, p: Parameters):
+    """`landing.SuccessRate` of `setup`'s 1000 runs of seed 0 on the flight twin of `p`:
+    read from `LANDING_RESULTS` at the default plant (the same runs), else flown. Raises
+    `LandingCampaignError` for a plant whose mass spread cannot fly."""
+    from quadmodel.studies import landing_campaign
+    from quadmodel.studies.landing_results import campaign_runs
+    from quadmodel.studies.twin import load_twin
+
+    if p == Parameters():
+        return campaign_runs(LANDING_RESULTS, setup).rate
+    return landing_campaign.run_landings(setup, 1000, 0, params=load_twin(base=p)).rate
+
+
 @memo(4)      # the file at the default plant, else 2000 simulated landings
 def _ch15_landings(p: Parameters) -> Computed:
     """The success rate of ch. 15's attempt, LQ and PID: 1000 seeded descents each of the
     printed controller onto the moving platform without landing logic
-    (`landing_campaign.LandingSetup(supervised=False)`) on the flight twin, read from
-    `LANDING_RESULTS` at the default plant (the same runs), else flown; the input
-    tolerance is each rate's distance to its Wilson 95 % lower bound (the Monte Carlo's
-    own uncertainty)."""
+    (`landing_campaign.LandingSetup(supervised=False)`) on the flight twin
+    (`_landing_rate`); the input tolerance is each rate's distance to its Wilson 95 % lower
+    bound (the Monte Carlo's own uncertainty)."""
     from quadmodel.studies import landing_campaign
-    from quadmodel.studies.landing_results import campaign_runs
-    from quadmodel.studies.twin import load_twin
 
     rates, spread = [], []
     for controller in ("LQ", "PID"):
         setup = landing_campaign.LandingSetup(speed=0.3, supervised=False,
                                               controller=controller)
         try:
-            rate = (campaign_runs(LANDING_RESULTS, setup).rate if p == Parameters() else
-                    landing_campaign.run_landings(setup, 1000, 0,
-                                                  params=load_twin(base=p)).rate)
+            rate = _landing_rate(setup, p)
         except landing_campaign.LandingCampaignError:
             # Parameters whose +-10 % masses cannot hover fly no landing: nothing computed
             # (an empty result, which the scorecard shows as deviating, max error None).
@@ -115,27 +128,19 @@ def _ch15_landings(p: Parameters) -> Computed:
 #: The ch. 16 system's goals (issue 12, section 5; no printed value exists): success at
 #: 0.3 m/s and the lower bound of its Wilson 95 % interval, at 0.5 m/s, of the take-off.
 LANDING_GOALS = {"0.3": (0.99, 0.98), "0.5": (0.95,), "take-off": (1.0,)}
-#: The committed landing Monte Carlo of notebook 16.5 (`make landing-results`, seed 0,
-#: 1000 runs per campaign; tests/test_landing_results.py re-flies slices bit for bit).
-LANDING_RESULTS = DATA / "landing" / "campaigns.csv"
 
 
 @memo(4)      # the file at the default plant, else 3000 simulated landings
 def _ch16_rates(p: Parameters) -> dict | None:
-    """`landing.SuccessRate` of each `LANDING_GOALS` key: read from `LANDING_RESULTS` at the
-    default plant, else flown (1000 runs, seed 0) on the twin of `p`; None for a plant whose
-    mass spread cannot fly (a broken results file raises, it is not "not computed")."""
+    """`landing.SuccessRate` of each `LANDING_GOALS` key (`_landing_rate`); None for a
+    plant whose mass spread cannot fly (a broken results file raises, it is not "not
+    computed")."""
     from quadmodel.studies import landing_campaign as lc
-    from quadmodel.studies.twin import load_twin
-    from quadmodel.studies.landing_results import campaign_runs
 
     keys = {"0.3": lc.LandingSetup(speed=0.3), "0.5": lc.LandingSetup(speed=0.5),
             "take-off": lc.LandingSetup(speed=0.3, task="take-off")}
-    if p == Parameters():
-        return {key: campaign_runs(LANDING_RESULTS, s).rate for key, s in keys.items()}
     try:
-        return {key: lc.run_landings(s, 1000, 0, params=load_twin(base=p)).rate
-                for key, s in keys.items()}
+        return {key: _landing_rate(s, p) for key, s in keys.items()}
     except lc.LandingCampaignError:
         return None
 

@@ -42,8 +42,8 @@ The estimator
    intensity `SIGMA_UNIT` on x, y and z together, over the correlation-time grid `TAU_GRID`
    and the delays `DELAY_GRID`, plus the *floor* (no disturbance) per delay; both
    controllers and the seeds `SEEDS`. Every grid point flies the same runs `run_ids`
-   (CRN; one batch each, since a batch's run indices are distinct). Per axis the statistics
-   are averaged over the seeds.
+   (CRN; the grid points of one delay in one batch, `fly_hovers_many`). Per axis the
+   statistics are averaged over the seeds.
 2. *Grid fit*: at every (delay, tau) and per axis, the intensity (scipy least_squares on
    the 4 log residuals ``log(sim / flown)`` of the axis) with
    ``sim = sqrt(floor^2 + (sigma / SIGMA_UNIT)^2 (unit^2 - floor^2))``: the disturbance's
@@ -70,8 +70,8 @@ The estimator
    widened by its own profile, ``exp(+-sqrt((CHI2_95 - dchi2) s2 / 4))``. The intervals
    always contain the estimate.
 
-Deterministic: every simulation is seeded. About 80 s on this machine (32 batches of 8
-hovers for the surface, three per refinement iteration); progress on stderr.
+Deterministic: every simulation is seeded. About 50 s on 2 cores (4 batches of 64 hovers
+for the surface, three of 8 per refinement iteration); progress on stderr.
 ``make calibrate`` writes `CALIBRATED`; `load_calibrated` reads it back as `Parameters`.
 """
 
@@ -235,10 +235,10 @@ def fly_hovers_many(plants: list[Parameters], seeds) -> list[pd.DataFrame]:
     (common random numbers; a run's numbers do not depend on its batch, so each frame is
     the one `fly_hovers` gives). The plants must share their printed design
     (`printed_design_parameters`): one batch has one set of controllers."""
-    common_design(plants)
+    design = common_design(plants)
     ids, controllers = run_ids(seeds), [c for _ in seeds for c in CONTROLLERS]
     stats = hover_statistics([q for q in plants for _ in ids], ids * len(plants),
-                             controllers * len(plants))
+                             controllers * len(plants), base=design)
     rows = len(ids) * len(AXES)
     out = []
     for k in range(len(plants)):

@@ -15,10 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from quadmodel.model.parameters import Parameters
 from quadmodel.simulation import landing
+from quadmodel.studies.calibrate import load_calibrated
 from quadmodel.studies.landing_campaign import (CONTROLLERS, SPEEDS, LandingCampaignError,
                                                 LandingRuns, LandingSetup, run_landings)
-from quadmodel.studies.twin import load_twin
+from quadmodel.studies.twin import load_ensemble, load_ensemble_table, load_twin
 
 __all__ = ["CAMPAIGNS", "TURBULENCE_CAMPAIGNS", "ensemble_campaigns", "VARIANTS",
            "variant_plant", "VARIANT_CAMPAIGNS", "campaign_tables",
@@ -48,9 +50,6 @@ VARIANT_CAMPAIGNS = tuple({"speed": 0.3, "variant": name} for name in VARIANTS)
 
 def variant_plant(name: str):
     """The plant of `VARIANTS` entry `name` (`Parameters`)."""
-    from quadmodel.model.parameters import Parameters
-    from quadmodel.studies.calibrate import load_calibrated
-
     if name not in VARIANTS:
         raise LandingCampaignError(f"variant must be one of {list(VARIANTS)}, got {name!r}")
     if VARIANTS[name] is None:
@@ -63,8 +62,6 @@ def ensemble_campaigns(speed: float = 0.3) -> tuple[dict, ...]:
     """Notebook 16.5.5: the ch. 16 system at `speed` on every plant of the flight twin's
     ensemble (`twin.load_ensemble`; ``plant`` is its row), the plants the flights cannot
     tell apart."""
-    from quadmodel.studies.twin import load_ensemble_table
-
     return tuple({"speed": speed, "plant": i} for i in range(len(load_ensemble_table())))
 
 
@@ -75,8 +72,6 @@ def campaign_tables(runs=1000, seed: int = 0, *, executor=None, campaigns=CAMPAI
     plant of that row (`twin.load_ensemble`), its ``variant`` that `variant_plant`; each is
     then a column): one row per run, its setup's task, speed, supervised and controller
     first."""
-    from quadmodel.studies.twin import load_ensemble
-
     ensemble = None
     out = []
     for fields in campaigns:
