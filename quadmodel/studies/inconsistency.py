@@ -78,7 +78,9 @@ def _overshoot(kp: float, ki: float, tau: float, delay: float) -> float:
     closed = ct.feedback(position * velocity * ct.tf([1.0], [1.0, 0.0]), 1)
     if not np.all(np.real(ct.poles(closed)) < 0):
         return float("inf")
-    return float(ct.step_info(closed, T=np.linspace(0.0, 120.0, 24001))["Overshoot"])
+    # 20-ms samples: the peaks of this family come before 8 s, sampled to 0.001 % of
+    # overshoot (measured against 5 ms); the 120-s horizon holds the slowest member's tail.
+    return float(ct.step_info(closed, T=np.linspace(0.0, 120.0, 6001))["Overshoot"])
 
 
 def z_overshoot_floor(p: Parameters | None = None, taus=LAG_TAUS, delays=LAG_DELAYS
