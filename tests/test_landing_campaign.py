@@ -151,7 +151,7 @@ def test_the_predictor_measures_one_set_of_platform_paths(monkeypatch):
     real = estimators.random_path
     monkeypatch.setattr(estimators, "random_path",
                         lambda *a, **k: made.append(a) or real(*a, **k))
-    monkeypatch.setattr(lc, "_PREDICTORS", {})
+    lc._predictor.cache_clear()
     predictor, lead = lc.predictor_for(p, "LQ", 0.3)
     assert len(made) == len(estimators.STATISTICS_SEEDS)
     # The same filter and lead as the two measures on their own paths.

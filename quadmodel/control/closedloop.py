@@ -304,7 +304,7 @@ class Loop:
         ``xi_*``."""
         return _assemble(self.blocks, bool(observer), bool(disturbance))
 
-    def tracking(self, axis: str = "x") -> ct.StateSpace:
+    def tracking(self, axis: str = "x", feedforward: bool = False) -> ct.StateSpace:
         """The minimal SISO closed loop ``r_axis -> axis`` (Fig. 13.2).
 
         Built from the state-feedback loop: the estimation error is uncontrollable from
@@ -312,11 +312,25 @@ class Loop:
         the same with and without the observer (tested), and the reduction (``minreal``,
         tolerance 1e-10) does not have to find 15 cancelling observer modes. Orders: x, y
         6; z 3; psi 4.
+
+        `feedforward` (x, y, z; not in the report): the reference's velocity, its backward
+        difference ``(z - 1) / (T z)``, enters as the `LQController`'s velocity
+        feed-forward ``Kff v_ref`` (`lq.velocity_feedforward` without drag, as the model).
         """
         axis = _axis(axis)
         sys = self.closed_loop(observer=False)
-        i = REFERENCED.index(axis)
-        return ct.minreal(sys[linear.OUTPUT_NAMES.index(axis), i], tol=1e-10, verbose=False)
+        i, out = REFERENCED.index(axis), linear.OUTPUT_NAMES.index(axis)
+        loop = sys[out, i]
+        if feedforward:
+            if axis == "psi":
+                raise ClosedLoopError("the velocity feed-forward acts on x, y and z; psi has "
+                                      "none")
+            b = self.blocks
+            Kff = lq.velocity_feedforward(self.p, self.design)[:, [i]]
+            Bv = np.vstack([b.Gamma @ Kff, np.zeros((b.H_i.shape[0], 1))])
+            velocity = ct.ss(sys.A, Bv, sys.C[[out]], np.zeros((1, 1)), b.T)
+            loop = ct.parallel(loop, velocity * ct.tf([1.0, -1.0], [b.T, 0.0], b.T))
+        return ct.minreal(loop, tol=1e-10, verbose=False)
 
     def separation(self) -> Separation:
         """Separation structure (eq. 11.37): in the coordinates ``(x, x - x_hat, x_i)`` the

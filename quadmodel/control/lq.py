@@ -18,7 +18,7 @@ from scipy.optimize import least_squares
 from quadmodel.errors import QuadmodelError
 from quadmodel import published
 from quadmodel.model import linear, spectrum
-from quadmodel.model.parameters import Parameters
+from quadmodel.model.parameters import Parameters, finite_number
 
 __all__ = ["H_R", "DesignError", "RICCATI_FAILURE", "ValueIteration", "value_iteration", "reference_augmented",
            "ReferenceDesign", "reference_design", "KS_ENTRIES", "KR_ENTRY", "KR_INDICES",
@@ -27,7 +27,7 @@ __all__ = ["H_R", "DesignError", "RICCATI_FAILURE", "ValueIteration", "value_ite
            "inverse_lq", "fit_input_weights", "POLE_SPACING", "observer_poles",
            "observer_gain", "OBSERVERS", "NOISE_CHANNELS", "NoiseModel", "noise_model",
            "kalman_gain",
-           "Design", "weights", "design", "yaw_scheduled"]
+           "Design", "weights", "design", "yaw_scheduled", "velocity_feedforward"]
 
 #: eq. 11.53: the reference drives x, y, z and psi (rows are the outputs of eq. 7.25).
 H_R = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0],
@@ -539,3 +539,38 @@ def yaw_scheduled(K: np.ndarray, psi: float, columns: tuple[int, int]) -> np.nda
     i, j = columns
     K[:, [i, j]] = K[:, [i, j]] @ C_z
     return K
+
+
+def velocity_feedforward(p: Parameters, design: Design, drag: float = 0.0) -> np.ndarray:
+    """``Kff`` (4 x 3): the input added to ``u`` per m/s of reference velocity ``[v1, v2,
+    v3]`` (heading frame, z down), so that a reference moving at constant velocity is held
+    with no position error (not in the report, whose references are positions).
+
+    The reference state moving at ``v`` is the equilibrium of the continuous eq. 7.21
+    without positions, ``A_r x_r + B_r u = 0`` with ``v1, v2, v3 = v`` and ``psi = 0``,
+    solved as ``x_r = N_x v``, ``u = N_u v``; then ``Kff = Ks_r N_x + N_u`` (the state
+    feedback acting on ``x_hat - x_ref``, plus the input that holds it). `drag` [N s/m]
+    adds a linear horizontal drag ``-drag / m`` on ``v1, v2`` (eq. 7.8-7.9 have none), so
+    the equilibrium holds a tilt against it; 0 gives ``N_x`` the velocity rows only and
+    ``N_u`` the collective against eq. 7.10's inflow damping. Units: sticks and F_z [N]
+    per m/s."""
+    drag = finite_number(drag, "drag", DesignError, nonnegative=True)
+    sys = linear.continuous(p)
+    A, B = np.array(sys.A), np.array(sys.B)
+    names = linear.STATE_NAMES
+    for v in ("v1", "v2"):
+        A[names.index(v), names.index(v)] -= drag / p.m
+    rows = [k for k, n in enumerate(names) if n not in ("x", "y", "z")]
+    nr, k = len(rows), B.shape[1]
+    fixed = [rows.index(names.index(n)) for n in ("v1", "v2", "v3", "psi")]
+    M = np.zeros((nr + k, nr + k))
+    M[:nr, :nr], M[:nr, nr:] = A[np.ix_(rows, rows)], B[rows]
+    M[nr + np.arange(4), fixed] = 1.0
+    rhs = np.zeros((nr + k, 3))
+    rhs[nr:nr + 3] = np.eye(3)
+    try:
+        Z = np.linalg.solve(M, rhs)
+    except np.linalg.LinAlgError:
+        raise DesignError("the model has no equilibrium moving at a constant velocity "
+                          "(singular steady-state equations): check b0_*, a0_*, m") from None
+    return np.asarray(design.Ks, dtype=float)[:, rows] @ Z[:nr] + Z[nr:]

@@ -13,7 +13,8 @@ import numpy as np
 from quadmodel.errors import QuadmodelError
 from quadmodel.control.frames import turn_xy, wrap_angle, wrap_scalar
 from quadmodel.control.pid import PID_MEASUREMENTS, PID_REFERENCES, PID_STICKS
-from quadmodel.control.signals import check_finite_inputs, signal_array, step_inputs
+from quadmodel.control.signals import (check_finite_inputs, signal_array, step_inputs,
+                                       velocity_reference)
 from quadmodel.control import lq
 from quadmodel.model import forces, linear
 from quadmodel.model.parameters import Parameters
@@ -53,9 +54,19 @@ class LQController:
     units, each saturated at ``+-limit`` (Table 1.1). Per sample ``k`` (the loop of
     `quadmodel.control.closedloop`, eq. 11.26, 11.57 with forward Euler, 11.70):
 
-        u(k)       = -Ks x_hat(k) - Kr r(k) - Ki x_i(k)
+        u(k)       = -Ks x_hat(k) - Kr r(k) - Ki x_i(k) + Kff v_ref(k)
         x_hat(k+1) = Phi x_hat(k) + Gamma u_sat(k) + L (y(k) - H x_hat(k))
         x_i(k+1)   = x_i(k) + T (r(k) - y(k))        (x, y, z, psi only; ch. 11.5.1)
+
+    ``Kff v_ref`` is the velocity feed-forward (not in the report, which references
+    positions only): `v_ref` ``[vx, vy, vz]`` [m/s] (earth frame, default zero) is the
+    velocity the reference moves with, and ``Kff`` = `lq.velocity_feedforward` for the
+    horizontal `drag` [N s/m] the controller assumes (default 0, the report's model): the
+    state feedback then acts on ``x_hat - x_ref`` with a reference state that moves as the
+    reference does, tilted against that drag, plus the input that holds it. Without it a
+    moving reference is tracked only through the position error, behind by the loop's lag
+    and, under drag, by the tilt the error must command. With ``v_ref`` zero the sticks are
+    those without it, bit for bit.
 
     ``u(k)`` uses the prediction ``x_hat(k)``, not ``y(k)``: the measurement enters through
     the observer update, exactly as in `closedloop.Loop.closed_loop` (which this reproduces at
@@ -99,7 +110,7 @@ class LQController:
     """
 
     def __init__(self, params: Parameters | None = None, design=None, *,
-                 limit: float = 100.0, yaw_scheduling: bool = True):
+                 limit: float = 100.0, yaw_scheduling: bool = True, drag: float = 0.0):
 
         self.params = params or Parameters()
         if not isinstance(self.params, Parameters):
@@ -122,6 +133,10 @@ class LQController:
         self._ref_rows = [linear.OUTPUT_NAMES.index(o) for o in ("x", "y", "z", "psi")]
         self.Ki = np.asarray(self.design.Ki, dtype=float)[:, self._ref_rows]
         self.L = np.asarray(self.design.L, dtype=float)
+        try:
+            self.Kff = lq.velocity_feedforward(self.params, self.design, drag)
+        except lq.DesignError as exc:
+            raise LQControllerError(str(exc)) from None
         if isinstance(limit, bool) or not np.isfinite(limit) or limit <= 0:
             raise LQControllerError(f"limit must be a finite number > 0, got {limit!r}")
         self.limit = float(limit)
@@ -136,7 +151,7 @@ class LQController:
         self.last_unsaturated: np.ndarray | None = None
         # The compiled step's arguments (`_lq_step_kernel`).
         self._kernel_matrices = tuple(np.ascontiguousarray(M) for M in (
-            self.Ks, self.Kr, self.Ki, self.Phi, self.Gamma, self.L, self.H))
+            self.Ks, self.Kr, self.Ki, self.Phi, self.Gamma, self.L, self.H, self.Kff))
         self._kernel_constants = np.array([self.T, self.limit, self.s_hover, self.slope,
                                            float(self.yaw_scheduling)])
 
@@ -185,15 +200,17 @@ class LQController:
         self._xi = np.zeros(y0.shape[:-1] + (4,))
         self.last_unsaturated = None
 
-    def step(self, y, r) -> np.ndarray:
-        """Sticks ``[S_phi, S_theta, S_col, S_psi]`` for measurement `y` and reference `r`."""
+    def step(self, y, r, v_ref=None) -> np.ndarray:
+        """Sticks ``[S_phi, S_theta, S_col, S_psi]`` for measurement `y`, reference `r` and
+        the reference's velocity `v_ref` (earth frame [m/s], default none)."""
         xhat, xi = self._xhat, self._xi
         if xhat is None:
             raise LQControllerError("controller not engaged: call reset(y0) first")
         batch = xhat.shape[:-1]
         y, r = step_inputs(y, r, batch, LQControllerError)
+        vff = velocity_reference(v_ref, batch, LQControllerError)
         if _lq_step_compiled is None:
-            return self._step_numpy(xhat, xi, y, r)
+            return self._step_numpy(xhat, xi, y, r, vff)
         n, k = self.Gamma.shape
         flat = (-1,)
         u, sticks = np.empty((2,) + batch + (k,))
@@ -204,7 +221,8 @@ class LQController:
             np.ascontiguousarray(xhat).reshape(flat + (n,)),
             np.ascontiguousarray(xi).reshape(flat + (4,)),
             np.ascontiguousarray(y).reshape(flat + (6,)),
-            np.ascontiguousarray(r).reshape(flat + (4,)), self._kernel_matrices,
+            np.ascontiguousarray(r).reshape(flat + (4,)), vff.reshape(flat + (3,)),
+            self._kernel_matrices,
             self._kernel_constants, u.reshape(flat + (k,)), sticks.reshape(flat + (k,)),
             xhat_next.reshape(flat + (n,)), xi_next.reshape(flat + (4,))))
         if not finite:
@@ -212,7 +230,7 @@ class LQController:
         self._xhat, self._xi, self.last_unsaturated = xhat_next, xi_next, u
         return sticks
 
-    def _step_numpy(self, xhat, xi, y, r) -> np.ndarray:
+    def _step_numpy(self, xhat, xi, y, r, vff=None) -> np.ndarray:
         """`step` on numpy arrays (without numba): the equations above product by product,
         the rotations with one cos and sin of the yaw."""
         # Yaw: measurement continuous with the estimate, reference within +-pi of it.
@@ -223,9 +241,12 @@ class LQController:
             # Heading frame: x_hat, y, r, x_i rotated by C_z(psi) (eq. 11.72).
             c, s = np.cos(yc[..., 5]), np.sin(yc[..., 5])
             z, yr, rr, xir = (turn_xy(v, c, s) for v in (xhat, yc, rc, xi))
+            vh = None if vff is None else turn_xy(vff, c, s)
         else:
-            z, yr, rr, xir = xhat, yc, rc, xi
+            z, yr, rr, xir, vh = xhat, yc, rc, xi, vff
         u = -(_rowwise(self.Ks, z) + _rowwise(self.Kr, rr) + _rowwise(self.Ki, xir))
+        if vh is not None:
+            u = u + _rowwise(self.Kff, vh)
         sticks = u.copy()
         sticks[..., 2] = self.stick_from_force(u[..., 2])
         sticks = np.minimum(np.maximum(sticks, -self.limit), self.limit)
@@ -244,19 +265,19 @@ class LQController:
         return sticks
 
 
-def _lq_step_kernel(xhat, xi, y, r, matrices, constants, u, sticks, xhat_next, xi_next,
+def _lq_step_kernel(xhat, xi, y, r, vff, matrices, constants, u, sticks, xhat_next, xi_next,
                     lo, hi):
     """`LQController.step` for ``B`` vehicles, one at a time (compiled with numba).
 
-    Inputs ``(B, .)`` C-contiguous: estimate, integrators, measurement, reference;
-    `matrices` ``(Ks, Kr, Ki, Phi, Gamma, L, H)``, `constants` ``[T, limit, S_hover, slope,
+    Inputs ``(B, .)`` C-contiguous: estimate, integrators, measurement, reference, velocity
+    feed-forward ``(B, 3)`` (earth frame); `matrices` ``(Ks, Kr, Ki, Phi, Gamma, L, H, Kff)``, `constants` ``[T, limit, S_hover, slope,
     yaw_scheduling]``. Fills `u` (unsaturated), `sticks`, `xhat_next`, `xi_next`; returns
     False, leaving the outputs undefined, if any input is non-finite. Vehicles ``lo..hi-1``
     only (threads run disjoint ranges of one batch). Per vehicle the
     operations are those of `LQController._step_numpy` with each matrix-vector product a
     sum over the columns in order, so a vehicle's numbers do not depend on its batch.
     """
-    Ks, Kr, Ki, Phi, Gamma, L, H = matrices
+    Ks, Kr, Ki, Phi, Gamma, L, H, Kff = matrices
     T, limit, s_hover, slope = constants[0], constants[1], constants[2], constants[3]
     schedule = constants[4] != 0.0
     n = xhat.shape[1]
@@ -292,6 +313,7 @@ def _lq_step_kernel(xhat, xi, y, r, matrices, constants, u, sticks, xhat_next, x
         rr[0], rr[1] = c * r[b, 0] + s * r[b, 1], -s * r[b, 0] + c * r[b, 1]
         xr[0], xr[1] = c * xi[b, 0] + s * xi[b, 1], -s * xi[b, 0] + c * xi[b, 1]
         yr[0], yr[1] = c * y[b, 0] + s * y[b, 1], -s * y[b, 0] + c * y[b, 1]
+        vh0, vh1 = c * vff[b, 0] + s * vff[b, 1], -s * vff[b, 0] + c * vff[b, 1]
         # u = -Ks z_hat - Kr r - Ki x_i; sticks with the collective mapped and saturated;
         # the observer's input is what the plant got.
         for i in range(k):
@@ -303,7 +325,8 @@ def _lq_step_kernel(xhat, xi, y, r, matrices, constants, u, sticks, xhat_next, x
             for j in range(nr):
                 a2 += Kr[i, j] * rr[j]
                 a3 += Ki[i, j] * xr[j]
-            ui = -(a1 + a2 + a3)
+            # + Kff v_ref: exactly 0.0 without feed-forward, so the same bits as without.
+            ui = -(a1 + a2 + a3) + (Kff[i, 0] * vh0 + Kff[i, 1] * vh1 + Kff[i, 2] * vff[b, 2])
             u[b, i] = ui
             si = s_hover - ui / slope if i == 2 else ui
             si = min(max(si, -limit), limit)

@@ -59,7 +59,8 @@ from scipy import signal
 
 from quadmodel.errors import QuadmodelError
 from quadmodel.control.frames import plane, wrap_angle, wrap_scalar
-from quadmodel.control.signals import check_finite_inputs, signal_array, step_inputs
+from quadmodel.control.signals import (check_finite_inputs, signal_array, step_inputs,
+                                       velocity_reference)
 from quadmodel.model import forces, linear
 from quadmodel.model.parameters import Parameters, finite_number, parameters_or_default
 
@@ -70,7 +71,7 @@ except ImportError:                       # the numpy step below is used instead
 
 __all__ = ["PID_MEASUREMENTS", "PID_REFERENCES", "PID_STICKS", "PID_STATE_VECTOR",
            "PIDError", "STICK_LIMIT", "pid_table", "pid_butterworth", "PIDStateVector",
-           "PIDController",
+           "PIDController", "pid_feedforward",
            "pid_velocity_filter", "pid_lti", "pid_closed_loop", "pid_broken_loop",
            "PIDLoopMargins", "pid_loop_margins"]
 
@@ -227,6 +228,13 @@ class PIDController:
     describes none). Deterministic; arguments are never modified; a leading batch shape
     ``(B, 6)`` / ``(B, 4)`` runs B independent vehicles (fixed at `reset`).
 
+    Velocity feed-forward (not in the report): `step`'s optional `v_ref` ``[vx, vy, vz]``
+    [m/s] (earth frame) is the velocity the reference moves with. It is added to the
+    position PI's output, the velocity reference of eq. 10.3, times `pid_feedforward`'s
+    gains for the horizontal `drag` [N s/m] the controller assumes (default 0): the
+    velocity reference that holds that velocity with zero position error. With ``v_ref``
+    zero the sticks are those without it, bit for bit.
+
     Runtime: `step` runs `_pid_step_kernel` compiled with numba, or `_step_numpy` (with
     `PIDStateVector`) without numba; the two agree to rounding (tested) and each gives a
     vehicle the same bits whatever its batch. Inputs are checked for shape at every call and
@@ -234,7 +242,8 @@ class PIDController:
     construction.
     """
 
-    def __init__(self, params: Parameters | None = None, *, limit: float = STICK_LIMIT):
+    def __init__(self, params: Parameters | None = None, *, limit: float = STICK_LIMIT,
+                 drag: float = 0.0):
         self.params = p = _params(params)
         self.T = float(p.T)
         self.limit = finite_number(limit, "limit", PIDError, positive=True)
@@ -243,9 +252,11 @@ class PIDController:
         self._kp = np.array([p.pid_kp_x, p.pid_kp_y, p.pid_kp_z, p.pid_kp_psi])
         self._ki = np.array([p.pid_ki_x, p.pid_ki_y, p.pid_ki_z, p.pid_ki_psi])
         self._ref_cols = [PID_MEASUREMENTS.index(n) for n in ("x", "y", "z", "psi")]
+        self._feedforward = pid_feedforward(p, drag)
         # The compiled step's gains (`_pid_step_kernel`).
         self._kernel_gains = np.concatenate([self._kp, self._ki, [
-            p.pid_K, p.pid_kp_phi, p.pid_kp_theta, p.pid_kp_vz, self.T, self.limit]])
+            p.pid_K, p.pid_kp_phi, p.pid_kp_theta, p.pid_kp_vz, self.T, self.limit],
+            self._feedforward])
         self._i: np.ndarray | None = None
         self._u_hover: np.ndarray | None = None
         self.last_state: np.ndarray | None = None
@@ -283,21 +294,24 @@ class PIDController:
         self._i = np.zeros(y0.shape[:-1] + (4,))
         self.last_state = None
 
-    def step(self, y, r) -> np.ndarray:
-        """Sticks ``[S_phi, S_theta, S_col, S_psi]`` for measurement `y` and reference `r`."""
+    def step(self, y, r, v_ref=None) -> np.ndarray:
+        """Sticks ``[S_phi, S_theta, S_col, S_psi]`` for measurement `y`, reference `r` and
+        the reference's velocity `v_ref` (earth frame [m/s], default none)."""
         i = self._i
         if i is None:
             raise PIDError("controller not engaged: call reset(y0) first")
         batch = i.shape[:-1]
         y, r = step_inputs(y, r, batch, PIDError)
+        vff = velocity_reference(v_ref, batch, PIDError)
         if _pid_step_compiled is None:
-            return self._step_numpy(i, y, r)
+            return self._step_numpy(i, y, r, vff)
         sv, flat = self._sv, (-1,)
         sticks, i_next = np.empty(batch + (4,)), np.empty(batch + (4,))
         state, z = np.empty(batch + (12,)), np.empty((2,) + batch + (6,))
         finite = _pid_step_compiled(
             np.ascontiguousarray(y).reshape(flat + (6,)),
-            np.ascontiguousarray(r).reshape(flat + (4,)), sv._prev.reshape(flat + (6,)),
+            np.ascontiguousarray(r).reshape(flat + (4,)), vff.reshape(flat + (3,)),
+            sv._prev.reshape(flat + (6,)),
             sv._z.reshape((2, -1, 6)), np.ascontiguousarray(i).reshape(flat + (4,)),
             self._u_hover.reshape(flat), sv._b, sv._a, self._kernel_gains,
             sticks.reshape(flat + (4,)), state.reshape(flat + (12,)), z.reshape((2, -1, 6)),
@@ -308,7 +322,7 @@ class PIDController:
         self.last_state, self._i = state, i_next
         return sticks
 
-    def _step_numpy(self, i, y, r) -> np.ndarray:
+    def _step_numpy(self, i, y, r, vff=None) -> np.ndarray:
         """`step` on numpy arrays (without numba): the same equations, vectorised."""
         p = self.params
         s, z, cos, sin = self._sv._advance(y)
@@ -319,6 +333,8 @@ class PIDController:
         e = r - y.take(self._ref_cols, -1)
         e[..., 3] = wrap_angle(r[..., 3] - y[..., 5])
         v = self._kp * e + self._ki * i
+        if vff is not None:
+            v[..., :3] = v[..., :3] + self._feedforward * vff
         # Into the body frame by the yaw rotation C_z(psi) (ch. 10.1, eq. 3.3); z unchanged.
         v1_ref, v2_ref = plane(v[..., 0], v[..., 1], cos[..., 2], sin[..., 2])
         # Velocity P with the subtraction K (eq. 10.2). Pitch: v1_dot = -g theta (eq. 7.8),
@@ -350,7 +366,26 @@ def pid_velocity_filter(params: Parameters | None = None) -> ct.TransferFunction
     return ct.tf(num, den, dt=p.T, inputs="p", outputs="v", name="velocity_filter")
 
 
-def _pid_blocks(p: Parameters, with_reference: bool) -> ct.StateSpace:
+def pid_feedforward(params: Parameters | None = None, drag: float = 0.0) -> np.ndarray:
+    """The velocity references [m/s per m/s] that hold the reference's velocity ``[vx, vy,
+    vz]`` with zero position error (`PIDController`'s feed-forward; not in the report).
+
+    At a steady velocity ``v`` the cascade's sticks settle where the attitude model
+    (eq. 7.18-7.20, an integrator from stick to angle) holds still, ``S = 0``: eq. 10.1-10.2
+    give ``v_ref = K v - theta`` (pitch) and ``K v + phi`` (roll), with the tilt that holds
+    `drag` [N s/m] off, ``g theta = -(drag / m) v1`` (eq. 7.8 plus drag), so ``K + drag /
+    (m g)`` in the plane. In z the collective must hold eq. 7.10's inflow damping,
+    ``F_z = -If v3``: ``v3_ref = (1 + If / (slope kp_vz)) v3`` with the thrust `slope` at
+    hover."""
+    p = _params(params)
+    drag = finite_number(drag, "drag", PIDError, nonnegative=True)
+    slope = float(forces.thrust_slope(forces.hover_stick(p), p))
+    plane_gain = p.pid_K + drag / (p.m * p.g)
+    return np.array([plane_gain, plane_gain, 1.0 + p.If / (slope * p.pid_kp_vz)])
+
+
+def _pid_blocks(p: Parameters, with_reference: bool, feedforward: bool = False
+                ) -> ct.StateSpace:
     T = p.T
     slope = float(forces.thrust_slope(forces.hover_stick(p), p))   # N per stick unit, < 0
     blocks = []
@@ -364,7 +399,8 @@ def _pid_blocks(p: Parameters, with_reference: bool) -> ct.StateSpace:
                             outputs=f"i_{ax}", name=f"int_{ax}"))
     # The static part of the cascade at hover (psi = 0: C_z = I, bC_e = I, bH_e = I).
     inputs = ["e_x", "e_y", "e_z", "e_psi", "i_x", "i_y", "i_z", "i_psi",
-              "v1", "v2", "v3", "phi", "theta"]
+              "v1", "v2", "v3", "phi", "theta"] + (["vff_x", "vff_y", "vff_z"]
+                                                   if feedforward else [])
     col = {n: k for k, n in enumerate(inputs)}
     D = np.zeros((4, len(inputs)))
     kphi, kth, K = p.pid_kp_phi, p.pid_kp_theta, p.pid_K
@@ -376,6 +412,16 @@ def _pid_blocks(p: Parameters, with_reference: bool) -> ct.StateSpace:
     D[2, col["e_z"]], D[2, col["i_z"]], D[2, col["v3"]] = (fz * p.pid_kp_z, fz * p.pid_ki_z,
                                                            -fz)
     D[3, col["e_psi"]], D[3, col["i_psi"]] = p.pid_kp_psi, p.pid_ki_psi
+    if feedforward:
+        # The reference's velocity (its backward difference) into eq. 10.3's velocity
+        # reference as `PIDController` adds it (`pid_feedforward`, no drag as the model).
+        for ax in ("x", "y", "z"):
+            blocks.append(ct.ss(ct.tf([1.0, -1.0], [T, 0.0], T), inputs=f"{ax}_ref",
+                                outputs=f"vff_{ax}", name=f"feedforward_{ax}"))
+        ff_x, ff_y, ff_z = pid_feedforward(p)
+        D[0, col["vff_y"]] = kphi * ff_y
+        D[1, col["vff_x"]] = -kth * ff_x
+        D[2, col["vff_z"]] = fz * ff_z
     blocks.append(ct.ss([], [], [], D, dt=T, inputs=inputs, outputs=list(linear.INPUT_NAMES),
                         name="cascade"))
     inplist = list(PID_MEASUREMENTS) + (list(PID_REFERENCES) if with_reference else [])
@@ -398,11 +444,15 @@ def pid_lti(params: Parameters | None = None) -> ct.StateSpace:
     return _pid_blocks(_params(params), with_reference=True)
 
 
-def pid_closed_loop(params: Parameters | None = None) -> ct.StateSpace:
+def pid_closed_loop(params: Parameters | None = None, feedforward: bool = False
+                    ) -> ct.StateSpace:
     """Linear discrete closed loop ``linear.discrete(p)`` + `pid_lti`, from
-    ``[x_ref, y_ref, z_ref, psi_ref]`` to ``[x, y, z, phi, theta, psi]`` (15 + 13 states)."""
+    ``[x_ref, y_ref, z_ref, psi_ref]`` to ``[x, y, z, phi, theta, psi]`` (15 + 13 states).
+    `feedforward` (not in the report): each position reference's backward difference is
+    fed forward as `PIDController`'s velocity feed-forward (3 more states)."""
     p = _params(params)
-    plant, ctrl = linear.discrete(p), pid_lti(p)
+    plant = linear.discrete(p)
+    ctrl = _pid_blocks(p, with_reference=True, feedforward=bool(feedforward))
     return ct.interconnect([plant, ctrl], inplist=list(PID_REFERENCES),
                            outlist=list(linear.OUTPUT_NAMES), inputs=list(PID_REFERENCES),
                            outputs=list(linear.OUTPUT_NAMES), name="pid_closed_loop")
@@ -494,13 +544,16 @@ def pid_loop_margins(params: Parameters | None = None, reduce: bool = True
 
 
 
-def _pid_step_kernel(y, r, prev, z, i, u_hover, b, a, gains, sticks, state, z_next, i_next):
+def _pid_step_kernel(y, r, vff, prev, z, i, u_hover, b, a, gains, sticks, state, z_next,
+                     i_next):
     """`PIDController.step` for ``B`` vehicles, one at a time (compiled with numba).
 
-    Inputs C-contiguous: measurement ``(B, 6)``, reference ``(B, 4)``, the state-vector
+    Inputs C-contiguous: measurement ``(B, 6)``, reference ``(B, 4)``, velocity
+    feed-forward ``(B, 3)`` (earth frame), the state-vector
     block's previous measurement ``(B, 6)`` and filter state ``(2, B, 6)``, integrators
     ``(B, 4)``, hover sticks ``(B,)``, Butterworth ``b, a``, `gains` ``[kp_x, kp_y, kp_z,
-    kp_psi, ki_x, ki_y, ki_z, ki_psi, K, kp_phi, kp_theta, kp_vz, T, limit]``. Fills
+    kp_psi, ki_x, ki_y, ki_z, ki_psi, K, kp_phi, kp_theta, kp_vz, T, limit, ff_x, ff_y,
+    ff_z]`` (``ff`` the feed-forward gains of `pid_feedforward`). Fills
     `sticks`, the 12-vector `state`, `z_next`, `i_next`; returns False, leaving them
     undefined, if any input is non-finite. The operations of
     `PIDStateVector._advance` and `PIDController._step_numpy`, vehicle by vehicle.
@@ -539,9 +592,10 @@ def _pid_step_kernel(y, r, prev, z, i, u_hover, b, a, gains, sticks, state, z_ne
         for j in range(3):
             e[j] = r[v, j] - y[v, j]
         e[3] = wrap_scalar(r[v, 3] - y[v, 5])
-        vx = gains[0] * e[0] + gains[4] * i[v, 0]
-        vy = gains[1] * e[1] + gains[5] * i[v, 1]
-        vz = gains[2] * e[2] + gains[6] * i[v, 2]
+        # + the feed-forward: exactly 0.0 without it, so the same bits as without.
+        vx = gains[0] * e[0] + gains[4] * i[v, 0] + gains[14] * vff[v, 0]
+        vy = gains[1] * e[1] + gains[5] * i[v, 1] + gains[15] * vff[v, 1]
+        vz = gains[2] * e[2] + gains[6] * i[v, 2] + gains[16] * vff[v, 2]
         v1_ref, v2_ref = cp * vx + sp_ * vy, cp * vy - sp_ * vx
         sticks[v, 0] = kp_phi * (v2_ref - K * state[v, 7] - y[v, 3])
         sticks[v, 1] = kp_theta * (-(v1_ref - K * state[v, 6]) - y[v, 4])

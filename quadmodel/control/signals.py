@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["signal_array", "as_float", "step_inputs", "check_finite_inputs"]
+__all__ = ["signal_array", "as_float", "step_inputs", "velocity_reference",
+           "check_finite_inputs"]
 
 
 def signal_array(value, name: str, n: int, error: type[ValueError]) -> np.ndarray:
@@ -55,6 +56,28 @@ def step_inputs(y, r, batch: tuple[int, ...], error: type[ValueError]
         except ValueError:
             raise error(f"r of shape {r.shape} does not fit the batch {batch}") from None
     return y, r
+
+
+def velocity_reference(v_ref, batch: tuple[int, ...], error: type[ValueError]
+                       ) -> np.ndarray:
+    """A step's velocity feed-forward ``v_ref`` [m/s], earth frame ``[vx, vy, vz]`` (z
+    down), broadcast to ``batch x 3`` as a C-contiguous float array; zeros for ``None``.
+    Checked for shape and finiteness here: unlike ``y`` and ``r`` it does not reach every
+    output (a zero column of the gain would hide a NaN)."""
+    if v_ref is None:
+        return np.zeros(batch + (3,))
+    v = as_float(v_ref, "v_ref", error)
+    if v.ndim == 0 or v.shape[-1] != 3:
+        raise error(f"v_ref must have 3 entries [vx, vy, vz] on its last axis, got shape "
+                    f"{v.shape}")
+    try:
+        v = np.broadcast_to(v, batch + (3,))
+    except ValueError:
+        raise error(f"v_ref of shape {v.shape} does not fit the batch {batch}") from None
+    if not np.isfinite(v).all():
+        first = np.argwhere(~np.isfinite(v))[0].tolist()
+        raise error(f"v_ref has non-finite value(s), the first at index {first}")
+    return np.ascontiguousarray(v)
 
 
 def check_finite_inputs(y, r, error: type[ValueError]) -> None:

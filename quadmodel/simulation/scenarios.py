@@ -57,13 +57,15 @@ class ScenarioError(QuadmodelError):
 
 # --- one simulation for several controllers -----------------------------------------------
 
-def make_controllers(params: Parameters | None = None, design: lq.Design | None = None
-                     ) -> dict[str, Callable[[], object]]:
+def make_controllers(params: Parameters | None = None, design: lq.Design | None = None,
+                     *, drag: float = 0.0) -> dict[str, Callable[[], object]]:
     """Factories of fresh ``{"PID": PIDController, "LQ": LQController}`` for `params`
-    (design: ``lq.design(params)`` unless given; the PID gains are ``params.pid_*``)."""
+    (design: ``lq.design(params)`` unless given; the PID gains are ``params.pid_*``);
+    `drag` [N s/m] is the horizontal drag their velocity feed-forward assumes."""
     p = params or Parameters()
     d = design if design is not None else lq.design(p)
-    return {"PID": lambda: PIDController(p), "LQ": lambda: LQController(p, d)}
+    return {"PID": lambda: PIDController(p, drag=drag),
+            "LQ": lambda: LQController(p, d, drag=drag)}
 
 
 @dataclass(frozen=True)

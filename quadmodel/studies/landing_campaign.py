@@ -38,7 +38,12 @@ Two ways to land (`LandingSetup.supervised`):
   covariance; the reference leads the platform by the loop's lag with the steady-state
   Kalman predictor of `estimators` (constant-velocity model), run online on the platform's
   noisy Vicon positions; the collective is compensated for the modelled ground effect
-  (`quadmodel.control.descent.feedforward_stick`) when ``compensate``.
+  (`quadmodel.control.descent.feedforward_stick`) when ``compensate``. With
+  ``feedforward`` (new, the default) the platform's estimated velocity and the descent's
+  rate reach the controller as its velocity feed-forward (`LQController.step`'s and
+  `PIDController.step`'s ``v_ref``), and the lead shrinks to the lag that is left with it
+  (the tracking loop with feed-forward, `Loop.tracking`, `pid.pid_closed_loop`); without,
+  the controller sees only the led position reference.
 * **unsupervised** (ch. 15's attempt, the baseline): Test 8's reference (eq. 12.1 with the
   exact platform path, lambda = 1) and, from the landing command on, a height reference
   that descends at `landing.FINAL_DESCENT_RATE` onto the pad; no compensation.
@@ -56,6 +61,7 @@ import pandas as pd
 
 from quadmodel.control import descent
 from quadmodel.errors import QuadmodelError
+from quadmodel.memo import memo
 from quadmodel.model import ground_effect
 from quadmodel.model.parameters import ParameterError, Parameters, finite_number
 from quadmodel.simulation import disturbances, estimators, landing
@@ -69,7 +75,7 @@ from quadmodel.studies.twin import load_twin
 
 __all__ = ["LandingCampaignError", "MIN_SPEED", "MAX_SPEED", "TASKS", "CONTROLLERS",
            "START_OFFSET", "MASS_SPREAD", "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns",
-           "FIXED_SENSING", "flight_parameters", "straight_window", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
+           "FIXED_SENSING", "flight_parameters", "assumed_drag", "straight_window", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
            "summary", "figure_landing", "worker_pool"]
 
 #: What a run flies: a landing from tracking flight, or a take-off from the pad.
@@ -103,7 +109,9 @@ class LandingSetup:
     "PID", the printed designs); `supervised` (the ch. 16.1 supervisor, else the ch. 15
     plain descent); `compensate` (ground-effect feed-forward); ground-effect `model`
     (`ground_effect.MODELS` or "none"); `task` ("land" or "take-off"); `duration` [s]
-    (the touchdown deadline after the landing command, `landing.TIMEOUT`); `mass_spread`."""
+    (the touchdown deadline after the landing command, `landing.TIMEOUT`); `mass_spread`;
+    `feedforward` (supervised only: the platform's estimated velocity and the descent rate
+    fed forward to the controller, module docstring)."""
 
     speed: float = 0.3
     controller: str = "LQ"
@@ -113,6 +121,7 @@ class LandingSetup:
     task: str = "land"
     duration: float = landing.TIMEOUT
     mass_spread: float = MASS_SPREAD
+    feedforward: bool = False
 
     def __post_init__(self):
         finite_number(self.speed, "speed", LandingCampaignError, nonnegative=True)
@@ -132,6 +141,9 @@ class LandingSetup:
         finite_number(self.duration, "duration", LandingCampaignError, positive=True)
         finite_number(self.mass_spread, "mass_spread", LandingCampaignError,
                       nonnegative=True)
+        if not isinstance(self.feedforward, bool):
+            raise LandingCampaignError(f"feedforward must be True or False, got "
+                                       f"{self.feedforward!r}")
         if self.mass_spread >= 0.5:
             raise LandingCampaignError(f"mass_spread must be below 0.5, got "
                                        f"{self.mass_spread}")
@@ -237,31 +249,45 @@ class _Predictor:
     r: float
 
 
-_PREDICTORS: dict = {}
-
-
-def predictor_for(p: Parameters, controller: str, speed: float) -> tuple[_Predictor, float]:
+def predictor_for(p: Parameters, controller: str, speed: float, feedforward: bool = False
+                  ) -> tuple[_Predictor, float]:
     """The constant-velocity platform filter for platform `speed` (its intensity measured on
     `estimators.platform_statistics` paths at that speed) and its lead [s]: the phase delay
-    of the printed `controller`'s tracking loop at the platform's median velocity frequency
-    (`estimators.loop_lag`, as notebook 16.2 measures it). Cached per arguments."""
+    of the printed `controller`'s tracking loop (with the velocity `feedforward` or without)
+    at the platform's median velocity frequency (`estimators.loop_lag`, as notebook 16.2
+    measures it). Memoised."""
+    return _predictor(p, controller, float(speed), bool(feedforward))
+
+
+@memo(16)
+def _predictor(p: Parameters, controller: str, speed: float, feedforward: bool
+               ) -> tuple[_Predictor, float]:
     from quadmodel.control import pid
     from quadmodel.control.closedloop import Loop
 
-    key = (p.T, FLIGHT_VICON_VARIANCE, controller, float(speed))
-    if key not in _PREDICTORS:
-        # One set of paths for both measures (they are the same seeded paths).
-        paths = estimators.statistics_paths(T=p.T, speed=speed)
-        stats = estimators.platform_statistics(T=p.T, paths=paths)
-        model = stats.models(p.T, FLIGHT_VICON_VARIANCE)["CV"]
-        gain = estimators.steady_state_gain(model)
-        omega = estimators.platform_frequency(T=p.T, paths=paths)
-        loop = Loop(p).tracking("x") if controller == "LQ" else pid.pid_closed_loop(p)[0, 0]
-        lead = estimators.loop_lag(loop, omega)
-        _PREDICTORS[key] = (_Predictor(np.asarray(gain.M)[:, 0], np.asarray(model.Phi),
-                                       model.transition(lead), math.sqrt(gain.Pf[0, 0]),
-                                       model.r), lead)
-    return _PREDICTORS[key]
+    # One set of paths for both measures (they are the same seeded paths).
+    paths = estimators.statistics_paths(T=p.T, speed=speed)
+    stats = estimators.platform_statistics(T=p.T, paths=paths)
+    model = stats.models(p.T, FLIGHT_VICON_VARIANCE)["CV"]
+    gain = estimators.steady_state_gain(model)
+    omega = estimators.platform_frequency(T=p.T, paths=paths)
+    loop = (Loop(p).tracking("x", feedforward) if controller == "LQ"
+            else pid.pid_closed_loop(p, feedforward)[0, 0])
+    # With the feed-forward the loop may lead its reference by a few ms (PID x: -0.04 s):
+    # the predictor then shows the platform where it is, no lead.
+    lead = max(estimators.loop_lag(loop, omega), 0.0)
+    return (_Predictor(np.asarray(gain.M)[:, 0], np.asarray(model.Phi),
+                       model.transition(lead), math.sqrt(gain.Pf[0, 0]), model.r), lead)
+
+
+def assumed_drag(speed: float) -> float:
+    """[N s/m] The horizontal drag the feed-forward holds the platform's velocity against:
+    the default plant's (`twin.load_twin`: what the flights identified), its quadratic
+    term as the secant at the platform's `speed`. The same whatever plant is flown, so a
+    plant whose drag the flights did not pin down meets a controller that assumes the
+    identified one."""
+    twin = load_twin()
+    return float(twin.drag_lin + twin.drag_quad * speed)
 
 
 def straight_window(position, velocity, speed: float) -> np.ndarray:
@@ -320,7 +346,9 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
     K = N + 1
     px = np.stack([d[1].x[:K] for d in draws]), np.stack([d[1].y[:K] for d in draws])
     pv = np.stack([d[1].vx[:K] for d in draws]), np.stack([d[1].vy[:K] for d in draws])
-    ctrl = make_controllers(p0, design)[setup.controller]()
+    feedforward = setup.supervised and setup.feedforward
+    drag = assumed_drag(setup.speed) if feedforward else 0.0
+    ctrl = make_controllers(p0, design, drag=drag)[setup.controller]()
     surface = Surface(p0, setup.model)
     base = p0.platform_height + p0.skid_drop          # body-origin height with skids on pad
 
@@ -340,7 +368,7 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
     sigma_v = math.sqrt(p0.vicon_variance)
     drop = np.stack([Dropouts().mask(int(r), seed, K, T) for r in ids])
 
-    pred, lead = predictor_for(p0, setup.controller, setup.speed)
+    pred, lead = predictor_for(p0, setup.controller, setup.speed, feedforward)
     n = pred.Phi.shape[0]
     xf = np.zeros((B, 2, n))                          # x_hat(k|k-1) per axis
     xf[:, 0, 0], xf[:, 1, 0] = px[0][:, 0], px[1][:, 0]
@@ -400,6 +428,7 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
                 for f in fields(new)})
             h_ref, rate, track = cmd.h_ref, cmd.rate, cmd.track
             ref_xy = np.where(track[:, None], est_lead, hold_xy)
+            v_xy = np.where(track[:, None], upd[:, :, 1], 0.0)
         else:
             h_ref = np.zeros(B)
             rate = np.full(B, landing.FINAL_DESCENT_RATE)
@@ -423,7 +452,10 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
         r_now = np.column_stack([ref_xy, -(h_cmd + base), np.zeros(B)])
         if not k:
             ctrl.reset(y)
-        u = np.array(ctrl.step(y, r_now))
+        # The reference's own velocity: the platform's estimate while tracking, and the
+        # height reference's rate (z down).
+        v_ref = np.column_stack([v_xy, -step / T]) if feedforward else None
+        u = np.array(ctrl.step(y, r_now, v_ref))
         if setup.supervised and setup.compensate and setup.model != "none":
             u[:, 2] = descent.feedforward_stick(u[:, 2], np.maximum(h_meas + p0.skid_drop,
                                                                     1e-3), p0, setup.model)
