@@ -9,15 +9,15 @@ import pandas as pd
 import pytest
 
 from quadmodel.simulation import landing
-from quadmodel.studies import calibrate
+from quadmodel.studies import twin
 from quadmodel.studies import landing_campaign as lc
 
 SETUP = lc.LandingSetup(speed=0.3)
 RUNS = range(50)
-# Batch invariance is a property of the simulator, not of a plant: flown on the plant fitted
-# to Table 14.1 alone, on which nearly every run touches down (on the flight twin most time
-# out), so that the touchdown bookkeeping is exercised and the batches end early.
-PLANT = calibrate.load_calibrated()
+# Batch invariance is a property of the simulator, not of a plant: flown on the default
+# plant, on which the ch. 16 system (feed-forward, thrust compensation) lands nearly every
+# run, so that the touchdown bookkeeping is exercised and the batches end early.
+PLANT = twin.load_twin()
 
 
 def labels(table: pd.DataFrame) -> pd.DataFrame:

@@ -76,7 +76,9 @@ class LQController:
     (eq. 6.20-6.21); the vehicle takes the stick through eq. A.4 linearised at hover,
     ``F_z = -slope (S_col - S_hover)``, i.e. ``S_col = S_hover - F_z / slope``, with
     ``S_hover = forces.hover_stick(params)`` and ``slope = forces.thrust_slope(S_hover)``
-    (< 0: more stick, less thrust, more downward force; the convention of `pid_lti`).
+    (< 0: more stick, less thrust, more downward force; the convention of `pid_lti`) times
+    `thrust_gain`, the in-flight collective-to-thrust gain the controller assumes
+    (`Parameters.thrust_gain`; default 1, the model's slope).
 
     What the observer receives as ``u``: the *saturated* command, i.e. what the plant got,
     with the collective mapped back to force, ``F_z = -slope (S_col_sat - S_hover)``. Feeding
@@ -110,7 +112,8 @@ class LQController:
     """
 
     def __init__(self, params: Parameters | None = None, design=None, *,
-                 limit: float = 100.0, yaw_scheduling: bool = True, drag: float = 0.0):
+                 limit: float = 100.0, yaw_scheduling: bool = True, drag: float = 0.0,
+                 thrust_gain: float = 1.0):
 
         self.params = params or Parameters()
         if not isinstance(self.params, Parameters):
@@ -143,7 +146,10 @@ class LQController:
         self.yaw_scheduling = bool(yaw_scheduling)
         self.T = float(self.params.T)
         self.s_hover = float(forces.hover_stick(self.params))
-        self.slope = float(forces.thrust_slope(self.s_hover, self.params))
+        if isinstance(thrust_gain, bool) or not (np.isfinite(thrust_gain) and thrust_gain > 0):
+            raise LQControllerError(f"thrust_gain must be a finite number > 0, got "
+                                    f"{thrust_gain!r}")
+        self.slope = float(forces.thrust_slope(self.s_hover, self.params)) * float(thrust_gain)
         if not self.slope < 0:
             raise LQControllerError(f"thrust slope at hover must be negative, got {self.slope}")
         self._xhat: np.ndarray | None = None

@@ -233,7 +233,10 @@ class PIDController:
     position PI's output, the velocity reference of eq. 10.3, times `pid_feedforward`'s
     gains for the horizontal `drag` [N s/m] the controller assumes (default 0): the
     velocity reference that holds that velocity with zero position error. With ``v_ref``
-    zero the sticks are those without it, bit for bit.
+    zero the sticks are those without it, bit for bit. `thrust_gain` (default 1, the
+    model) is the in-flight collective-to-thrust gain the controller assumes
+    (`Parameters.thrust_gain`): the collective's ``kp_vz`` is divided by it, so the z loop
+    commands the designed force per m/s.
 
     Runtime: `step` runs `_pid_step_kernel` compiled with numba, or `_step_numpy` (with
     `PIDStateVector`) without numba; the two agree to rounding (tested) and each gives a
@@ -243,7 +246,7 @@ class PIDController:
     """
 
     def __init__(self, params: Parameters | None = None, *, limit: float = STICK_LIMIT,
-                 drag: float = 0.0):
+                 drag: float = 0.0, thrust_gain: float = 1.0):
         self.params = p = _params(params)
         self.T = float(p.T)
         self.limit = finite_number(limit, "limit", PIDError, positive=True)
@@ -253,9 +256,11 @@ class PIDController:
         self._ki = np.array([p.pid_ki_x, p.pid_ki_y, p.pid_ki_z, p.pid_ki_psi])
         self._ref_cols = [PID_MEASUREMENTS.index(n) for n in ("x", "y", "z", "psi")]
         self._feedforward = pid_feedforward(p, drag)
+        self._kp_vz = p.pid_kp_vz / finite_number(thrust_gain, "thrust_gain", PIDError,
+                                                  positive=True)
         # The compiled step's gains (`_pid_step_kernel`).
         self._kernel_gains = np.concatenate([self._kp, self._ki, [
-            p.pid_K, p.pid_kp_phi, p.pid_kp_theta, p.pid_kp_vz, self.T, self.limit],
+            p.pid_K, p.pid_kp_phi, p.pid_kp_theta, self._kp_vz, self.T, self.limit],
             self._feedforward])
         self._i: np.ndarray | None = None
         self._u_hover: np.ndarray | None = None
@@ -343,7 +348,7 @@ class PIDController:
         u[..., 0] = p.pid_kp_phi * (v2_ref - p.pid_K * v2 - y[..., 3])        # eq. 10.1
         u[..., 1] = p.pid_kp_theta * (-(v1_ref - p.pid_K * v1) - y[..., 4])   # pitch
         # z down, larger S_col = less thrust = more downward F_z: S_col rises with v3_ref - v3.
-        u[..., 2] = self._u_hover + p.pid_kp_vz * (v[..., 2] - v3)
+        u[..., 2] = self._u_hover + self._kp_vz * (v[..., 2] - v3)
         u[..., 3] = v[..., 3]
         # u depends on every entry of y and r: a finite u means finite inputs.
         if not np.isfinite(u).all():

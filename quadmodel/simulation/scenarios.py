@@ -58,14 +58,16 @@ class ScenarioError(QuadmodelError):
 # --- one simulation for several controllers -----------------------------------------------
 
 def make_controllers(params: Parameters | None = None, design: lq.Design | None = None,
-                     *, drag: float = 0.0) -> dict[str, Callable[[], object]]:
+                     *, drag: float = 0.0, thrust_gain: float = 1.0
+                     ) -> dict[str, Callable[[], object]]:
     """Factories of fresh ``{"PID": PIDController, "LQ": LQController}`` for `params`
     (design: ``lq.design(params)`` unless given; the PID gains are ``params.pid_*``);
-    `drag` [N s/m] is the horizontal drag their velocity feed-forward assumes."""
+    `drag` [N s/m] is the horizontal drag their velocity feed-forward assumes,
+    `thrust_gain` the collective-to-thrust gain their collective assumes."""
     p = params or Parameters()
     d = design if design is not None else lq.design(p)
-    return {"PID": lambda: PIDController(p, drag=drag),
-            "LQ": lambda: LQController(p, d, drag=drag)}
+    return {"PID": lambda: PIDController(p, drag=drag, thrust_gain=thrust_gain),
+            "LQ": lambda: LQController(p, d, drag=drag, thrust_gain=thrust_gain)}
 
 
 @dataclass(frozen=True)

@@ -38,12 +38,21 @@ Two ways to land (`LandingSetup.supervised`):
   covariance; the reference leads the platform by the loop's lag with the steady-state
   Kalman predictor of `estimators` (constant-velocity model), run online on the platform's
   noisy Vicon positions; the collective is compensated for the modelled ground effect
-  (`quadmodel.control.descent.feedforward_stick`) when ``compensate``. With
-  ``feedforward`` (new, the default) the platform's estimated velocity and the descent's
-  rate reach the controller as its velocity feed-forward (`LQController.step`'s and
-  `PIDController.step`'s ``v_ref``), and the lead shrinks to the lag that is left with it
-  (the tracking loop with feed-forward, `Loop.tracking`, `pid.pid_closed_loop`); without,
-  the controller sees only the led position reference.
+  (`quadmodel.control.descent.feedforward_stick`) when ``compensate``. Two additions
+  (new, both on by default) design the controller on what the flights identified, the
+  default plant of `twin.load_twin`, whatever plant is flown:
+
+  - ``feedforward``: the platform's estimated velocity reaches the controller as its
+    velocity feed-forward (`LQController.step`'s and `PIDController.step`'s ``v_ref``),
+    held against the identified drag (`assumed_drag`), and the lead shrinks to the lag
+    left with it (`Loop.tracking`, `pid.pid_closed_loop` with feed-forward). Without it
+    the vehicle trails the platform by the tilt its position error must command against
+    the drag (13 cm at 0.3 m/s on the default plant). The descent's rate is not fed
+    forward: with it the height loop overshoots the final-descent ramp (0.54 m/s at
+    contact against the 0.5 m/s limit, measured on a 110-ms-delay ensemble plant).
+  - ``thrust_compensation``: the collective assumes the identified collective-to-thrust
+    gain (`assumed_thrust_gain`, about a third of eq. A.4's slope), so the height loop
+    commands the force it was designed for.
 * **unsupervised** (ch. 15's attempt, the baseline): Test 8's reference (eq. 12.1 with the
   exact platform path, lambda = 1) and, from the landing command on, a height reference
   that descends at `landing.FINAL_DESCENT_RATE` onto the pad; no compensation.
@@ -75,7 +84,8 @@ from quadmodel.studies.twin import load_twin
 
 __all__ = ["LandingCampaignError", "MIN_SPEED", "MAX_SPEED", "TASKS", "CONTROLLERS",
            "START_OFFSET", "MASS_SPREAD", "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns",
-           "FIXED_SENSING", "flight_parameters", "assumed_drag", "straight_window", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
+           "FIXED_SENSING", "flight_parameters", "assumed_drag", "assumed_thrust_gain",
+           "straight_window", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
            "summary", "figure_landing", "worker_pool"]
 
 #: What a run flies: a landing from tracking flight, or a take-off from the pad.
@@ -110,8 +120,9 @@ class LandingSetup:
     plain descent); `compensate` (ground-effect feed-forward); ground-effect `model`
     (`ground_effect.MODELS` or "none"); `task` ("land" or "take-off"); `duration` [s]
     (the touchdown deadline after the landing command, `landing.TIMEOUT`); `mass_spread`;
-    `feedforward` (supervised only: the platform's estimated velocity and the descent rate
-    fed forward to the controller, module docstring)."""
+    `feedforward` and `thrust_compensation` (supervised only: the platform's estimated
+    velocity fed forward against the identified drag; the collective scaled by the
+    identified thrust gain; module docstring)."""
 
     speed: float = 0.3
     controller: str = "LQ"
@@ -121,7 +132,8 @@ class LandingSetup:
     task: str = "land"
     duration: float = landing.TIMEOUT
     mass_spread: float = MASS_SPREAD
-    feedforward: bool = False
+    feedforward: bool = True
+    thrust_compensation: bool = True
 
     def __post_init__(self):
         finite_number(self.speed, "speed", LandingCampaignError, nonnegative=True)
@@ -141,9 +153,10 @@ class LandingSetup:
         finite_number(self.duration, "duration", LandingCampaignError, positive=True)
         finite_number(self.mass_spread, "mass_spread", LandingCampaignError,
                       nonnegative=True)
-        if not isinstance(self.feedforward, bool):
-            raise LandingCampaignError(f"feedforward must be True or False, got "
-                                       f"{self.feedforward!r}")
+        for name in ("supervised", "compensate", "feedforward", "thrust_compensation"):
+            if not isinstance(getattr(self, name), bool):
+                raise LandingCampaignError(f"{name} must be True or False, got "
+                                           f"{getattr(self, name)!r}")
         if self.mass_spread >= 0.5:
             raise LandingCampaignError(f"mass_spread must be below 0.5, got "
                                        f"{self.mass_spread}")
@@ -290,6 +303,12 @@ def assumed_drag(speed: float) -> float:
     return float(twin.drag_lin + twin.drag_quad * speed)
 
 
+def assumed_thrust_gain() -> float:
+    """The collective-to-thrust gain the landing controller assumes: the default plant's
+    `Parameters.thrust_gain` (what the flights identified), whatever plant is flown."""
+    return float(load_twin().thrust_gain)
+
+
 def straight_window(position, velocity, speed: float) -> np.ndarray:
     """[s] How long each platform keeps its present straight motion, from its estimated
     `position` and `velocity` ``(B, 2)``: the time to reach the territory's boundary
@@ -347,8 +366,10 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
     px = np.stack([d[1].x[:K] for d in draws]), np.stack([d[1].y[:K] for d in draws])
     pv = np.stack([d[1].vx[:K] for d in draws]), np.stack([d[1].vy[:K] for d in draws])
     feedforward = setup.supervised and setup.feedforward
-    drag = assumed_drag(setup.speed) if feedforward else 0.0
-    ctrl = make_controllers(p0, design, drag=drag)[setup.controller]()
+    ctrl = make_controllers(
+        p0, design, drag=assumed_drag(setup.speed) if feedforward else 0.0,
+        thrust_gain=(assumed_thrust_gain() if setup.supervised and setup.thrust_compensation
+                     else 1.0))[setup.controller]()
     surface = Surface(p0, setup.model)
     base = p0.platform_height + p0.skid_drop          # body-origin height with skids on pad
 
@@ -452,9 +473,9 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
         r_now = np.column_stack([ref_xy, -(h_cmd + base), np.zeros(B)])
         if not k:
             ctrl.reset(y)
-        # The reference's own velocity: the platform's estimate while tracking, and the
-        # height reference's rate (z down).
-        v_ref = np.column_stack([v_xy, -step / T]) if feedforward else None
+        # The reference's own velocity: the platform's estimate while tracking (the
+        # descent's rate is not fed forward, module docstring).
+        v_ref = np.column_stack([v_xy, np.zeros(B)]) if feedforward else None
         u = np.array(ctrl.step(y, r_now, v_ref))
         if setup.supervised and setup.compensate and setup.model != "none":
             u[:, 2] = descent.feedforward_stick(u[:, 2], np.maximum(h_meas + p0.skid_drop,
