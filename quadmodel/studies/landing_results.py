@@ -23,7 +23,7 @@ from quadmodel.studies.landing_campaign import (CONTROLLERS, SPEEDS, LandingCamp
 from quadmodel.studies.twin import load_ensemble, load_ensemble_table, load_twin
 
 __all__ = ["CAMPAIGNS", "TURBULENCE_CAMPAIGNS", "ensemble_campaigns", "VARIANTS",
-           "variant_plant", "VARIANT_CAMPAIGNS", "campaign_tables",
+           "variant_plant", "SYSTEMS", "VARIANT_CAMPAIGNS", "campaign_tables",
            "write_campaigns",
            "read_campaigns", "campaign_runs", "ROUNDING_ATOL", "MAX_CHANGED_RUNS", "EDGE",
            "EVENTS", "MEASURES", "edge_distance", "SliceComparison", "compare_runs"]
@@ -36,7 +36,7 @@ CAMPAIGNS = (*({"speed": v} for v in SPEEDS), {"speed": 0.3, "task": "take-off"}
 #: flight twin with these near-ground turbulence strengths (`Parameters.ge_turbulence`).
 TURBULENCE_CAMPAIGNS = tuple({"speed": 0.3, "supervised": s, "ge_turbulence": g}
                              for g in (0.0, 1.0, 3.0, 10.0) for s in (False, True))
-_KEYS = ("task", "speed", "supervised", "controller")
+_KEYS = ("task", "speed", "supervised", "controller", "feedforward", "thrust_compensation")
 #: The fields of a campaign that choose its plant rather than its setup (file columns).
 _PLANT_KEYS = ("ge_turbulence", "plant", "variant")
 #: Notebook 16.5's plant variants: the flight twin with the named additions set back to the
@@ -44,8 +44,17 @@ _PLANT_KEYS = ("ge_turbulence", "plant", "variant")
 VARIANTS = {"flight twin": (), "without drag": ("drag_lin",),
             "without thrust gain": ("thrust_gain",), "without motor lag": ("motor_tau",),
             "plant of Table 14.1 alone": None}
-#: The ch. 16 system at 0.3 m/s on each of `VARIANTS`.
-VARIANT_CAMPAIGNS = tuple({"speed": 0.3, "variant": name} for name in VARIANTS)
+#: Notebook 16.5's landing systems: the ch. 16 system with its two additions of the
+#: identified plant (`LandingSetup.feedforward`, `thrust_compensation`) each left out, and
+#: both (the system as first designed, on the plant of Table 14.1 alone).
+SYSTEMS = {"ch. 16 system": {},
+           "without velocity feed-forward": {"feedforward": False},
+           "without thrust compensation": {"thrust_compensation": False},
+           "without either": {"feedforward": False, "thrust_compensation": False}}
+#: The ch. 16 system at 0.3 m/s on each of `VARIANTS`, and each of `SYSTEMS` on the twin.
+VARIANT_CAMPAIGNS = (*({"speed": 0.3, "variant": name} for name in VARIANTS),
+                     *({"speed": 0.3, "variant": "flight twin", **fields}
+                       for name, fields in SYSTEMS.items() if fields))
 
 
 def variant_plant(name: str):
