@@ -8,7 +8,7 @@
 #   make data      regenerate the synthetic flight logs in data/synthetic/ (seeded)
 #   make bench     run benchmarks/bench_*.py, one summary line each (logs in build/bench/)
 #   make calibrate refit the plant additions on Table 14.1 and the twin -> data/calibrated/
-#   make landing-results  notebook 16.5's landing Monte Carlo -> data/landing/ (seeded)
+#   make landing-results  notebook 16.6's landing Monte Carlo -> data/landing/ (seeded)
 #   make lab       JupyterLab on notebooks/ with the project's kernel (+ kernel, nbstripout)
 #   make kernel    register the 'Python (quadmodel)' kernel for any Jupyter or VS Code
 #   make nbstripout  strip notebook outputs when git stages them (filter of this clone)
@@ -75,8 +75,9 @@ help:
 	@echo "                 .git/config), so a notebook saved with outputs still commits clean"
 	@echo "  make data      regenerate data/synthetic/*.csv (Appendix A.1, A.3, A.5 flights; seed 0)"
 	@echo "  make calibrate refit disturbances and delay on Table 14.1 -> data/calibrated/table_14_1_fit.toml"
-	@echo "  make landing-results  fly notebook 16.5's landing Monte Carlo (seed 0, ~5 min on 2 cores)"
-	@echo "                 -> data/landing/campaigns.csv and turbulence.csv, the code version in their header"
+	@echo "  make landing-results  fly notebook 16.6's landing Monte Carlo (seed 0, ~10 min on 2 cores)"
+	@echo "                 -> data/landing/campaigns.csv, turbulence.csv, ensemble.csv, variants.csv,"
+	@echo "                 the code version in their header"
 	@echo "  make clean     remove build/ and the generated figures (keeps $(VENV))"
 
 venv: $(STAMP)
@@ -128,9 +129,9 @@ calibrate: venv
 	$(PY) -m quadmodel validate --recompute --workers $(CAL_WORKERS) && \
 	echo "make calibrate: $$(( $$(date +%s) - start )) s"
 
-# Computed output, committed: notebook 16.5's landing Monte Carlo, 8 x 1000 runs of seed 0
-# and 8 x 300 near-ground turbulence runs (deterministic, ~5 min on 2 cores);
-# tests/test_landing_results.py re-flies slices of both.
+# Computed output, committed: notebook 16.6's landing Monte Carlo of seed 0: 8 x 1000 runs,
+# 8 x 300 near-ground turbulence runs, 53 ensemble plants x 200 and 8 variants x 200
+# (deterministic, ~10 min on 2 cores); tests/test_landing_results.py re-flies slices.
 landing-results: venv
 	$(PY) -c 'import multiprocessing as mp, concurrent.futures as cf; \
 	from quadmodel.studies import landing_results as LR; \

@@ -243,28 +243,14 @@ def _speed(text: str) -> float:
 def _recompute_twin(args: argparse.Namespace) -> None:
     """Fly the twin's grid, folds, ablation and ensemble and write the committed files."""
     from quadmodel.studies import twin
+    from quadmodel.studies.landing_campaign import worker_pool
 
-    for path in (twin.GRID_FILE, twin.FOLDS_FILE, twin.ENSEMBLE_FILE,
-                 twin.ENSEMBLE_CELLS_FILE):
+    for path in twin.RESULT_FILES:
         files.check_output(path, "twin result", probe=True)
     start = time.monotonic()
-    executor = None
-    if args.workers:
-        from quadmodel.studies.landing_campaign import worker_pool
-        executor = worker_pool(args.workers)
+    executor = worker_pool(args.workers) if args.workers else None
     try:
-        cells = twin.grid_cells(executor=executor, progress=not args.json)
-        results = twin.folds(cells)
-        everything = twin.fold_plant(next(r for r in results if r.fold == "all"))
-        ablated = twin.ablation(everything)
-        twin.write_results(cells, results, ablated, twin.GRID_FILE, twin.FOLDS_FILE)
-        candidates = twin.ensemble_candidates()
-        drawn = twin.grid_cells(points=candidates, executor=executor,
-                                progress=not args.json)
-        noise = twin.loss_noise(everything)
-        members = twin.select_ensemble(drawn, noise)
-        twin.write_ensemble(members, noise, len(candidates), twin.ENSEMBLE_FILE)
-        twin.write_ensemble_cells(twin.members_cells(drawn, members), twin.ENSEMBLE_CELLS_FILE)
+        twin.recompute(executor=executor, progress=not args.json)
     except KeyboardInterrupt:
         _stop(executor)
         raise
@@ -272,8 +258,7 @@ def _recompute_twin(args: argparse.Namespace) -> None:
         if executor is not None:
             executor.shutdown()
     if not args.json:
-        print(f"wrote {twin.GRID_FILE}, {twin.FOLDS_FILE}, {twin.ENSEMBLE_FILE} and "
-              f"{twin.ENSEMBLE_CELLS_FILE} in "
+        print(f"wrote {', '.join(map(str, twin.RESULT_FILES))} in "
               f"{time.monotonic() - start:.0f} s")
 
 
@@ -339,6 +324,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 def _cmd_land(args: argparse.Namespace) -> int:
     from quadmodel.studies import landing_campaign as lc
+    from quadmodel.studies import twin
     from quadmodel.studies.twin import load_twin
 
     if args.one and (args.workers or args.scheduler):
@@ -352,27 +338,32 @@ def _cmd_land(args: argparse.Namespace) -> int:
         files.check_figure_path(args.plot, probe=True)
     if args.take_off and args.baseline:
         raise lc.LandingCampaignError("--baseline is the ch. 15 descent; it has no take-off")
+    if args.baseline and (args.no_feedforward or args.no_thrust_compensation):
+        raise lc.LandingCampaignError("--baseline is the ch. 15 descent with the printed "
+                                      "controller; --no-feedforward and "
+                                      "--no-thrust-compensation change the ch. 16 system")
+    if args.ensemble and args.one:
+        raise lc.LandingCampaignError("--one flies a single landing; --ensemble flies --runs "
+                                      "on every plant: drop one")
     setup = lc.LandingSetup(speed=args.speed, controller=args.controller,
                             supervised=not args.baseline, compensate=not args.no_compensation,
                             model=args.ground_effect,
-                            task="take-off" if args.take_off else "land")
-    params = (with_overrides(parse_assignments(args.set), base=load_twin())
-              if args.set else None)
+                            task="take-off" if args.take_off else "land",
+                            feedforward=not args.no_feedforward,
+                            thrust_compensation=not args.no_thrust_compensation)
+    if args.ensemble:
+        return _land_ensemble(args, setup)
+    base = load_twin() if args.plant is None else twin.ensemble_plant(args.plant)
+    params = (with_overrides(parse_assignments(args.set), base=base) if args.set
+              else None if args.plant is None else base)
     if args.one:
         result = lc.fly_landings(setup, [0], args.seed, params=params, record=[0])
         if args.plot is not None:
             files.save_figure(lc.figure_landing(result, 0), args.plot, dpi=120)
     else:
-        executor = _executor(args)
-        try:
+        with _landing_executor(args) as executor:
             result = lc.run_landings(setup, args.runs, args.seed, params=params,
                                      executor=executor, progress=not args.json)
-        except KeyboardInterrupt:
-            _stop(executor)
-            raise
-        finally:
-            if executor is not None:
-                executor.shutdown() if hasattr(executor, "shutdown") else executor.close()
     out = lc.summary(result)
     if args.one:
         row = result.table.iloc[0]
@@ -390,6 +381,44 @@ def _cmd_land(args: argparse.Namespace) -> int:
         print("failures: " + ", ".join(f"{k} {v}" for k, v in failed.items()))
     if args.plot:
         print(f"wrote {args.plot}")
+    return 0
+
+
+@contextlib.contextmanager
+def _landing_executor(args: argparse.Namespace):
+    """`_executor` of `args` (None: in this process), stopped on Ctrl-C and shut down."""
+    executor = _executor(args)
+    try:
+        yield executor
+    except KeyboardInterrupt:
+        _stop(executor)
+        raise
+    finally:
+        if executor is not None:
+            executor.shutdown() if hasattr(executor, "shutdown") else executor.close()
+
+
+def _land_ensemble(args: argparse.Namespace, setup) -> int:
+    """`land --ensemble`: `landing_results.ensemble_summary` of --runs on every plant."""
+    from quadmodel.studies import landing_results, twin
+
+    plants = twin.load_ensemble()
+    if args.set:
+        plants = [with_overrides(parse_assignments(args.set), base=q) for q in plants]
+    with _landing_executor(args) as executor:
+        rates, out = landing_results.ensemble_summary(
+            setup, args.runs, args.seed, plants=plants, executor=executor,
+            progress=None if args.json else lambda k, r: print(
+                f"plant {k}: {r.successes} of {r.runs}", file=sys.stderr, flush=True))
+    if args.json:
+        print(files.dumps_json(out))
+        return 0
+    p10 = out["p10"]
+    print(f"{setup.task} at {setup.speed:g} m/s over the {len(plants)} plants of the flight "
+          f"twin's ensemble, {args.runs} runs each: pooled {100 * out['rate']:.1f} %; per "
+          f"plant {100 * rates['rate'].min():.1f}-{100 * rates['rate'].max():.1f} %; "
+          f"10th-percentile plant ({p10['plant']}) {100 * p10['rate']:.1f} % (Wilson "
+          f"95 %: {100 * p10['wilson_low']:.1f}-{100 * p10['wilson_high']:.1f} %)")
     return 0
 
 
@@ -512,6 +541,18 @@ def build_parser() -> argparse.ArgumentParser:
                       help="no ground-effect feed-forward in the supervised descent")
     land.add_argument("--ground-effect", default="cheeseman_bennett",
                       choices=["cheeseman_bennett", "sanchez_cuevas", "none"])
+    land.add_argument("--no-feedforward", action="store_true",
+                      help="no platform velocity fed forward to the controller")
+    land.add_argument("--no-thrust-compensation", action="store_true",
+                      help="the collective at the model's thrust slope, not the identified one")
+    plant = land.add_mutually_exclusive_group()
+    plant.add_argument("--plant", type=_whole("--plant", 0, 10_000, "5"),
+                       help="fly plant K of the flight twin's ensemble instead of the default "
+                            "plant")
+    plant.add_argument("--ensemble", action="store_true",
+                       help="fly --runs landings on every plant of the flight twin's ensemble "
+                            "(53 plants: 53 x --runs landings) and report the pooled rate, "
+                            "each plant's and the 10th-percentile plant's")
     land.add_argument("--one", action="store_true", help="fly a single landing (run 0 of "
                       "--seed) and print its verdict")
     land.add_argument("--plot", metavar="FILE", help="with --one: draw the landing to FILE")

@@ -83,7 +83,7 @@ def _flight_entries() -> dict[str, Callable[[Parameters], Computed]]:
     return out
 
 
-#: The committed landing Monte Carlo of notebook 16.5 (`make landing-results`, seed 0,
+#: The committed landing Monte Carlo of notebook 16.6 (`make landing-results`, seed 0,
 #: 1000 runs per campaign; tests/test_landing_results.py re-flies slices bit for bit).
 LANDING_RESULTS = DATA / "landing" / "campaigns.csv"
 
@@ -127,7 +127,10 @@ def _ch15_landings(p: Parameters) -> Computed:
 
 #: The ch. 16 system's goals (issue 12, section 5; no printed value exists): success at
 #: 0.3 m/s and the lower bound of its Wilson 95 % interval, at 0.5 m/s, of the take-off.
-LANDING_GOALS = {"0.3": (0.99, 0.98), "0.5": (0.95,), "take-off": (1.0,)}
+LANDING_GOALS = {"0.3": (0.99, 0.98), "0.5": (0.95,), "take-off": (1.0,),
+                 "p10": (0.99, 0.98)}
+#: The committed landings over the flight twin's ensemble (notebook 16.6.6, 200 per plant).
+ENSEMBLE_RESULTS = DATA / "landing" / "ensemble.csv"
 
 
 @memo(4)      # the file at the default plant, else 3000 simulated landings
@@ -143,6 +146,21 @@ def _ch16_rates(p: Parameters) -> dict | None:
         return {key: _landing_rate(s, p) for key, s in keys.items()}
     except lc.LandingCampaignError:
         return None
+
+
+def _ensemble_headline(p: Parameters) -> Computed:
+    """How far the ensemble's 10th-percentile plant (`landing_results.percentile_plant` of
+    `ENSEMBLE_RESULTS`) falls short of the goal at 0.3 m/s (`LANDING_GOALS` "p10"):
+    ``max(0, goal - rate)`` and of its Wilson lower bound; the input tolerance is the rate's
+    distance to that bound. The ensemble is of the report's parameters: for others none is
+    computed (its 10,600 landings take several minutes)."""
+    from quadmodel.studies.landing_results import ensemble_rates, percentile_plant
+
+    if p != Parameters():
+        return Computed([])
+    r = percentile_plant(ensemble_rates(ENSEMBLE_RESULTS))
+    short = [max(0.0, g - m) for g, m in zip(LANDING_GOALS["p10"], (r["rate"], r["low"]))]
+    return Computed(short, [float(r["rate"] - r["low"]), 0.0])
 
 
 def _ch16_goal(key: str) -> Callable[[Parameters], Computed]:
@@ -191,5 +209,6 @@ ENTRIES: dict[str, Callable[[Parameters], Computed]] = {
     "ch-16-landings-0.3": _ch16_goal("0.3"),
     "ch-16-landings-0.5": _ch16_goal("0.5"),
     "ch-16-take-off": _ch16_goal("take-off"),
+    "ch-16-landings-p10": _ensemble_headline,
     "twin-cross-controller": _twin_cross_controller,
 }

@@ -155,3 +155,67 @@ def test_sensing_the_landings_would_ignore_is_refused(run_cli, assignment):
 def test_the_flights_own_vicon_variance_is_not_refused():
     p = lc.flight_parameters(Parameters().replace(vicon_variance=lc.FLIGHT_VICON_VARIANCE))
     assert p.vicon_variance == lc.FLIGHT_VICON_VARIANCE
+
+
+@pytest.mark.parametrize("args, says", [
+    (("--plant", "999"), "plant must be a row of the flight twin's ensemble, 0 to"),
+    (("--ensemble", "--one"), "--one flies a single landing; --ensemble flies --runs"),
+    (("--baseline", "--no-feedforward"), "--baseline is the ch. 15 descent"),
+    (("--plant", "1", "--ensemble"), "not allowed with argument"),
+])
+def test_plant_and_system_flags_that_cannot_fly_are_refused_first(run_cli, no_flight, args,
+                                                                  says):
+    done = run_cli("land", *args)
+    assert done.returncode == 2 and done.stdout == ""
+    assert says in done.stderr
+
+
+def test_plant_and_system_flags_change_what_is_flown(run_cli):
+    """Each of --plant, --no-feedforward and --no-thrust-compensation flies something else
+    than the default landing of the same seed (its JSON differs), and --plant K flies the
+    ensemble's plant K."""
+    import json
+
+    def landed(*args):
+        done = run_cli("land", "--one", "--seed", "2", "--json", *args)
+        assert done.returncode == 0, done
+        return json.loads(done.stdout)
+
+    default = landed()
+    for args in (("--plant", "3"), ("--no-feedforward",), ("--no-thrust-compensation",)):
+        assert landed(*args) != default, args
+    from quadmodel.studies.twin import load_ensemble
+    member = lc.fly_landings(lc.LandingSetup(), [0], 2, params=load_ensemble()[3]).table
+    assert landed("--plant", "3")["time"] == pytest.approx(float(member["time"].iloc[0]),
+                                                          nan_ok=True)
+
+
+def test_land_ensemble_reports_every_plant_and_the_tenth_percentile(run_cli, monkeypatch):
+    """--ensemble flies --runs on every plant (here three, each landing or not by a rule)
+    and reports the pooled rate, the per-plant rates and the 10th-percentile plant."""
+    import json
+
+    import pandas as pd
+
+    from quadmodel.studies import twin
+
+    monkeypatch.setattr(twin, "load_ensemble", lambda *a, **k: [Parameters()] * 3)
+    calls = []
+
+    def fly(setup, runs, seed, *, params, executor=None, **kw):
+        k = len(calls)
+        calls.append(runs)
+        success = [i < (runs - k) for i in range(runs)]            # plant k fails k runs
+        table = pd.DataFrame({"success": success})
+        return lc.LandingRuns(setup, seed, table)
+
+    from quadmodel.studies import landing_results
+
+    monkeypatch.setattr(landing_results, "run_landings", fly)
+    done = run_cli("land", "--ensemble", "--runs", "10", "--json")
+    assert done.returncode == 0, done
+    out = json.loads(done.stdout)
+    assert calls == [10, 10, 10]
+    assert out["plants"] == [(10 - k) / 10 for k in range(3)]        # plant k fails k of 10
+    assert out["rate"] == pytest.approx(0.9)
+    assert out["p10"]["plant"] == 2 and out["p10"]["rate"] == 0.8

@@ -151,8 +151,11 @@ def test_the_predictor_measures_one_set_of_platform_paths(monkeypatch):
     real = estimators.random_path
     monkeypatch.setattr(estimators, "random_path",
                         lambda *a, **k: made.append(a) or real(*a, **k))
-    lc._predictor.cache_clear()
-    predictor, lead = lc.predictor_for(p, "LQ", 0.3)
+    from quadmodel.studies import landing_guidance
+
+    landing_guidance._predictor.cache_clear()
+    landing_guidance._platform_filter.cache_clear()
+    predictor, lead = landing_guidance.predictor_for(p, "LQ", 0.3)
     assert len(made) == len(estimators.STATISTICS_SEEDS)
     # The same filter and lead as the two measures on their own paths.
     paths = estimators.statistics_paths(T=p.T, speed=0.3)

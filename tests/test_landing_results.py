@@ -9,6 +9,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from quadmodel.simulation import landing
 from quadmodel.studies import landing_campaign as LC
 from quadmodel.studies import landing_results as LR
 from quadmodel.studies.twin import load_twin
@@ -92,7 +93,7 @@ def test_write_campaigns_round_trips_through_read_and_campaign_runs(tmp_path):
     path, fields = tmp_path / "campaigns.csv", LR.CAMPAIGNS[2]
     LR.write_campaigns(path, 3, 5, version="abc1234", campaigns=(fields,))
     meta, table = LR.read_campaigns(path)
-    assert meta == {"landing campaigns of notebook 16.5 (landing_results.CAMPAIGNS)": "",
+    assert meta == {"landing campaigns of notebook 16.6 (landing_results.CAMPAIGNS)": "",
                     "command": "make landing-results (landing_results.write_campaigns)",
                     "seed": "5", "runs": "3", "code version": "abc1234"}
     assert len(table) == 3
@@ -207,3 +208,37 @@ def test_the_variants_file_holds_every_variant_and_a_slice_reflies():
     assert LR.variant_plant("without drag").drag_lin == 0 < LR.variant_plant("flight twin").drag_lin
     with pytest.raises(LC.LandingCampaignError, match="variant must be one of"):
         LR.variant_plant("no such plant")
+
+
+def test_the_tenth_percentile_plant_is_an_actual_plant_from_below(tmp_path):
+    """53 plants: the 6th worst (numpy's "lower" percentile), ties to the lower index."""
+    rows = []
+    for plant in range(53):
+        fails = {7: 5, 3: 4, 40: 3, 11: 2, 12: 2, 30: 1, 31: 1}.get(plant, 0)
+        rows += [dict(task="land", plant=plant, success=i >= fails) for i in range(20)]
+    path = tmp_path / "ensemble.csv"
+    path.write_text("# seed: 0\n" + pd.DataFrame(rows).to_csv(index=False))
+    rates = LR.ensemble_rates(path)
+    assert list(rates["plant"]) == list(range(53)) and set(rates["runs"]) == {20}
+    # Worst first: 7, 3, 40, 11, 12, then 30 and 31 tie (19/20): the 6th worst is 30.
+    pick = LR.percentile_plant(rates)
+    assert pick["plant"] == 30 and pick["rate"] == 0.95
+    assert pick["low"] == pytest.approx(landing.success_rate(19, 20).low)
+    assert LR.percentile_plant(rates, 0)["plant"] == 7
+    with pytest.raises(LC.LandingCampaignError, match="percentile in"):
+        LR.percentile_plant(rates, 110)
+
+
+def test_a_file_without_plants_is_not_read_as_an_ensemble():
+    with pytest.raises(LC.LandingCampaignError, match="no ensemble runs"):
+        LR.ensemble_rates(RESULTS)
+
+
+def test_the_scorecards_headline_is_the_committed_ensembles_tenth_percentile_plant():
+    from quadmodel import study_claims
+    from quadmodel.model.parameters import Parameters
+
+    pick = LR.percentile_plant(LR.ensemble_rates(RESULTS.parent / "ensemble.csv"))
+    got = study_claims.ENTRIES["ch-16-landings-p10"](Parameters())
+    assert got.value == pytest.approx([max(0.0, 0.99 - pick["rate"]),
+                                        max(0.0, 0.98 - pick["low"])])

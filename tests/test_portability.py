@@ -19,7 +19,7 @@ from quadmodel.studies import landing_results as LR
 pytestmark = pytest.mark.slow
 
 TESTS = Path(__file__).resolve().parent
-#: A short disturbed run of both controllers and ten landings at 0.3 m/s (notebook 16.5's
+#: A short disturbed run of both controllers and ten landings at 0.3 m/s (notebook 16.6's
 #: campaign), as `test_simulate_speed_paths` and `test_landing_results` fly them.
 LANDINGS = range(700, 710)
 SCRIPT = textwrap.dedent(f"""

@@ -70,7 +70,6 @@ import pandas as pd
 
 from quadmodel.control import descent
 from quadmodel.errors import QuadmodelError
-from quadmodel.memo import memo
 from quadmodel.model import ground_effect
 from quadmodel.model.parameters import ParameterError, Parameters, finite_number
 from quadmodel.simulation import disturbances, estimators, landing
@@ -80,12 +79,13 @@ from quadmodel.simulation.simulate import NOISE_CHUNK, Dropouts, StackedParamete
 from quadmodel.simulation.surface import (LIFT_OFF, Surface, body_axes, earth_velocity,
                                           rest_on_pad)
 from quadmodel.studies.campaign import FLIGHT_VICON_VARIANCE
+from quadmodel.studies.landing_guidance import (assumed_drag, assumed_thrust_gain,
+                                                predictor_for, straight_window)
 from quadmodel.studies.twin import load_twin
 
 __all__ = ["LandingCampaignError", "MIN_SPEED", "MAX_SPEED", "TASKS", "CONTROLLERS",
            "START_OFFSET", "MASS_SPREAD", "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns",
-           "FIXED_SENSING", "flight_parameters", "assumed_drag", "assumed_thrust_gain",
-           "straight_window", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
+           "FIXED_SENSING", "flight_parameters", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
            "summary", "figure_landing", "worker_pool"]
 
 #: What a run flies: a landing from tracking flight, or a take-off from the pad.
@@ -248,79 +248,6 @@ class _Noise:
             for g, b in zip(self.gens, self.buf):
                 g.standard_normal(out=b)
         return self.block[k % NOISE_CHUNK]
-
-
-@dataclass(frozen=True)
-class _Predictor:
-    """The online platform filter of a supervised landing: per-axis steady-state gain `M`
-    (n, 1), transition `Phi`, the lead transition `F`, the position sigma [m]."""
-
-    M: np.ndarray
-    Phi: np.ndarray
-    F: np.ndarray
-    sigma: float
-    r: float
-
-
-def predictor_for(p: Parameters, controller: str, speed: float, feedforward: bool = False
-                  ) -> tuple[_Predictor, float]:
-    """The constant-velocity platform filter for platform `speed` (its intensity measured on
-    `estimators.platform_statistics` paths at that speed) and its lead [s]: the phase delay
-    of the printed `controller`'s tracking loop (with the velocity `feedforward` or without)
-    at the platform's median velocity frequency (`estimators.loop_lag`, as notebook 16.2
-    measures it). Memoised."""
-    return _predictor(p, controller, float(speed), bool(feedforward))
-
-
-@memo(16)
-def _predictor(p: Parameters, controller: str, speed: float, feedforward: bool
-               ) -> tuple[_Predictor, float]:
-    from quadmodel.control import pid
-    from quadmodel.control.closedloop import Loop
-
-    # One set of paths for both measures (they are the same seeded paths).
-    paths = estimators.statistics_paths(T=p.T, speed=speed)
-    stats = estimators.platform_statistics(T=p.T, paths=paths)
-    model = stats.models(p.T, FLIGHT_VICON_VARIANCE)["CV"]
-    gain = estimators.steady_state_gain(model)
-    omega = estimators.platform_frequency(T=p.T, paths=paths)
-    loop = (Loop(p).tracking("x", feedforward) if controller == "LQ"
-            else pid.pid_closed_loop(p, feedforward)[0, 0])
-    # With the feed-forward the loop may lead its reference by a few ms (PID x: -0.04 s):
-    # the predictor then shows the platform where it is, no lead.
-    lead = max(estimators.loop_lag(loop, omega), 0.0)
-    return (_Predictor(np.asarray(gain.M)[:, 0], np.asarray(model.Phi),
-                       model.transition(lead), math.sqrt(gain.Pf[0, 0]), model.r), lead)
-
-
-def assumed_drag(speed: float) -> float:
-    """[N s/m] The horizontal drag the feed-forward holds the platform's velocity against:
-    the default plant's (`twin.load_twin`: what the flights identified), its quadratic
-    term as the secant at the platform's `speed`. The same whatever plant is flown, so a
-    plant whose drag the flights did not pin down meets a controller that assumes the
-    identified one."""
-    twin = load_twin()
-    return float(twin.drag_lin + twin.drag_quad * speed)
-
-
-def assumed_thrust_gain() -> float:
-    """The collective-to-thrust gain the landing controller assumes: the default plant's
-    `Parameters.thrust_gain` (what the flights identified), whatever plant is flown."""
-    return float(load_twin().thrust_gain)
-
-
-def straight_window(position, velocity, speed: float) -> np.ndarray:
-    """[s] How long each platform keeps its present straight motion, from its estimated
-    `position` and `velocity` ``(B, 2)``: the time to reach the territory's boundary
-    (``+-AREA/2`` about the origin, App. A.4.2), where the random platform stops and turns
-    (`platform.random_path`); 0 while it is estimated slower than half its `speed` (it is
-    stopped or turning, and will leave in an unknown direction)."""
-    half = 0.5 * AREA
-    with np.errstate(divide="ignore", invalid="ignore"):
-        to_wall = np.where(velocity > 0, (half - position) / velocity,
-                           np.where(velocity < 0, (-half - position) / velocity, np.inf))
-    window = np.maximum(to_wall.min(axis=1), 0.0)
-    return np.where(np.hypot(velocity[:, 0], velocity[:, 1]) < 0.5 * speed, 0.0, window)
 
 
 def _with_mass(p: Parameters, factor: float) -> Parameters:

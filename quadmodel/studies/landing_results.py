@@ -1,5 +1,7 @@
-"""The committed, seeded landing Monte Carlo of notebook 16.5: its campaigns, and the files
-``data/landing/campaigns.csv`` and ``turbulence.csv`` that `make landing-results` writes.
+"""The committed, seeded landing Monte Carlo of notebook 16.6: its campaigns, and the files
+``data/landing/campaigns.csv``, ``turbulence.csv``, ``ensemble.csv`` and ``variants.csv``
+that `make landing-results` writes; `ensemble_rates` and `percentile_plant` read the
+headline of the ensemble (its 10th-percentile plant).
 
 A campaign is a `landing_campaign.LandingSetup`'s fields (and, in `TURBULENCE_CAMPAIGNS`,
 the flight twin's ``ge_turbulence``), flown by `landing_campaign.run_landings`; a file
@@ -23,28 +25,29 @@ from quadmodel.studies.landing_campaign import (CONTROLLERS, SPEEDS, LandingCamp
 from quadmodel.studies.twin import load_ensemble, load_ensemble_table, load_twin
 
 __all__ = ["CAMPAIGNS", "TURBULENCE_CAMPAIGNS", "ensemble_campaigns", "VARIANTS",
-           "variant_plant", "SYSTEMS", "VARIANT_CAMPAIGNS", "campaign_tables",
+           "variant_plant", "SYSTEMS", "VARIANT_CAMPAIGNS", "ensemble_rates",
+           "HEADLINE_PERCENTILE", "percentile_plant", "ensemble_summary", "campaign_tables",
            "write_campaigns",
            "read_campaigns", "campaign_runs", "ROUNDING_ATOL", "MAX_CHANGED_RUNS", "EDGE",
            "EVENTS", "MEASURES", "edge_distance", "SliceComparison", "compare_runs"]
 
-#: The campaigns notebook 16.5 shows, as `LandingSetup` fields: the ch. 16 system at every
+#: The campaigns notebook 16.6 shows, as `LandingSetup` fields: the ch. 16 system at every
 #: speed of `SPEEDS`, its take-off and ch. 15's descent (LQ, PID) at Test 8's 0.3 m/s.
 CAMPAIGNS = (*({"speed": v} for v in SPEEDS), {"speed": 0.3, "task": "take-off"},
              *({"speed": 0.3, "supervised": False, "controller": c} for c in CONTROLLERS))
-#: Notebook 16.5.4: ch. 15's descent (LQ) and the ch. 16 system at 0.3 m/s on the
+#: Notebook 16.6.5: ch. 15's descent (LQ) and the ch. 16 system at 0.3 m/s on the
 #: flight twin with these near-ground turbulence strengths (`Parameters.ge_turbulence`).
 TURBULENCE_CAMPAIGNS = tuple({"speed": 0.3, "supervised": s, "ge_turbulence": g}
                              for g in (0.0, 1.0, 3.0, 10.0) for s in (False, True))
 _KEYS = ("task", "speed", "supervised", "controller", "feedforward", "thrust_compensation")
 #: The fields of a campaign that choose its plant rather than its setup (file columns).
 _PLANT_KEYS = ("ge_turbulence", "plant", "variant")
-#: Notebook 16.5's plant variants: the flight twin with the named additions set back to the
+#: Notebook 16.6's plant variants: the flight twin with the named additions set back to the
 #: report model's values (`Parameters()`), and the plant fitted to Table 14.1 alone (None).
 VARIANTS = {"flight twin": (), "without drag": ("drag_lin",),
             "without thrust gain": ("thrust_gain",), "without motor lag": ("motor_tau",),
             "plant of Table 14.1 alone": None}
-#: Notebook 16.5's landing systems: the ch. 16 system with its two additions of the
+#: Notebook 16.6's landing systems: the ch. 16 system with its two additions of the
 #: identified plant (`LandingSetup.feedforward`, `thrust_compensation`) each left out, and
 #: both (the system as first designed, on the plant of Table 14.1 alone).
 SYSTEMS = {"ch. 16 system": {},
@@ -68,10 +71,67 @@ def variant_plant(name: str):
 
 
 def ensemble_campaigns(speed: float = 0.3) -> tuple[dict, ...]:
-    """Notebook 16.5.5: the ch. 16 system at `speed` on every plant of the flight twin's
+    """Notebook 16.6.6: the ch. 16 system at `speed` on every plant of the flight twin's
     ensemble (`twin.load_ensemble`; ``plant`` is its row), the plants the flights cannot
     tell apart."""
     return tuple({"speed": speed, "plant": i} for i in range(len(load_ensemble_table())))
+
+
+def ensemble_rates(path) -> pd.DataFrame:
+    """Per plant of an `ensemble_campaigns` file (one row per ensemble row ``plant``):
+    ``runs``, ``successes``, ``rate`` and its Wilson 95 % interval ``low``, ``high``
+    (`landing.success_rate`)."""
+    _, frame = read_campaigns(path)
+    if "plant" not in frame:
+        raise LandingCampaignError(f"{path} holds no ensemble runs (no plant column): "
+                                   "write it from landing_results.ensemble_campaigns()")
+    rows = []
+    for plant, runs in frame.groupby("plant", sort=True):
+        r = landing.success_rate(int(runs["success"].sum()), len(runs))
+        rows.append(dict(plant=int(plant), runs=r.runs, successes=r.successes,
+                         rate=r.rate, low=r.low, high=r.high))
+    return pd.DataFrame(rows)
+
+
+#: The percentile of the plants a landing claim stands on (issue 19: the 10th).
+HEADLINE_PERCENTILE = 10
+
+
+def percentile_plant(rates: pd.DataFrame, q: float = HEADLINE_PERCENTILE) -> pd.Series:
+    """The row of `ensemble_rates` at the `q`-th percentile of the plants' success rates:
+    an actual plant, the one ``numpy.percentile(..., method="lower")`` picks (of 53 plants
+    the 6th worst for q = 10), ties broken by the lower plant index. ``q`` per cent of the
+    plants land less often, the rest at least as often."""
+    if not 0 <= q <= 100:
+        raise LandingCampaignError(f"q must be a percentile in [0, 100], got {q}")
+    value = np.percentile(rates["rate"].to_numpy(), q, method="lower")
+    return rates[rates["rate"] == value].sort_values("plant").iloc[0]
+
+
+def ensemble_summary(setup: LandingSetup, runs: int, seed: int = 0, *, plants=None,
+                     executor=None, progress=None) -> tuple[pd.DataFrame, dict]:
+    """`runs` seeded landings of `setup` on every plant of `plants` (default the flight
+    twin's ensemble, `twin.load_ensemble`), the same seeds on each: the per-plant table of
+    `ensemble_rates` and a summary dict with the pooled rate and its Wilson interval, the
+    per-plant rates (``plants``) and the 10th-percentile plant (``p10``,
+    `percentile_plant`). `progress(k, rate)` is called after each plant."""
+    plants = load_ensemble() if plants is None else list(plants)
+    rows = []
+    for k, q in enumerate(plants):
+        r = run_landings(setup, runs, seed, params=q, executor=executor).rate
+        rows.append(dict(plant=k, runs=r.runs, successes=r.successes, rate=r.rate,
+                         low=r.low, high=r.high))
+        if progress is not None:
+            progress(k, r)
+    rates = pd.DataFrame(rows)
+    p10 = percentile_plant(rates)
+    pooled = landing.success_rate(int(rates["successes"].sum()), int(rates["runs"].sum()))
+    return rates, {"task": setup.task, "speed": setup.speed, "controller": setup.controller,
+                   "supervised": setup.supervised, "runs_per_plant": int(runs),
+                   "rate": pooled.rate, "wilson_low": pooled.low, "wilson_high": pooled.high,
+                   "plants": [float(v) for v in rates["rate"]],
+                   "p10": {"plant": int(p10["plant"]), "rate": float(p10["rate"]),
+                           "wilson_low": float(p10["low"]), "wilson_high": float(p10["high"])}}
 
 
 def campaign_tables(runs=1000, seed: int = 0, *, executor=None, campaigns=CAMPAIGNS
@@ -109,7 +169,7 @@ def write_campaigns(path, runs=1000, seed: int = 0, *, version: str, executor=No
     ``#`` lines naming the command, the seed, the runs and the code `version` (a git commit)
     that made it. Floats are written round-trip exact: a re-run slice compares bit for bit."""
     frame = campaign_tables(runs, seed, executor=executor, campaigns=campaigns)
-    head = (f"# landing campaigns of notebook 16.5 (landing_results.{name})\n"
+    head = (f"# landing campaigns of notebook 16.6 (landing_results.{name})\n"
             f"# command: make landing-results (landing_results.write_campaigns)\n"
             f"# seed: {int(seed)}\n# runs: {int(runs)}\n# code version: {version}\n")
     with open(path, "w") as f:

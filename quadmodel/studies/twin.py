@@ -66,7 +66,7 @@ __all__ = ["TwinError", "FOLDS", "CAP", "GRID", "REPLICATES", "TABLE_14_1_TOLERA
            "ENSEMBLE_K", "ensemble_candidates", "loss_noise", "select_ensemble",
            "ENSEMBLE_FILE", "write_ensemble", "load_ensemble_table", "load_ensemble",
            "ENSEMBLE_CELLS_FILE", "members_cells", "ensemble_cells", "write_ensemble_cells",
-           "load_ensemble_cells", "load_twin"]
+           "load_ensemble_cells", "load_twin", "RESULT_FILES", "recompute", "ensemble_plant"]
 
 #: fold -> (tables and controllers fitted, tables and controllers judged), as
 #: ``(table, controller)`` pairs; "*" is any controller.
@@ -429,6 +429,33 @@ def load_ensemble(path=ENSEMBLE_FILE, base: Parameters | None = None) -> list[Pa
     names = _fields(table.columns)
     return [base.replace(**{k: float(row[k]) for k in names})
             for _, row in table.iterrows()]
+
+
+#: The files `recompute` writes (`make calibrate`, `validate --recompute`).
+RESULT_FILES = (GRID_FILE, FOLDS_FILE, ENSEMBLE_FILE, ENSEMBLE_CELLS_FILE)
+
+
+def recompute(executor=None, progress: bool = True) -> None:
+    """Fly the grid, the folds, the ablation and the ensemble, and write `RESULT_FILES`."""
+    cells = grid_cells(executor=executor, progress=progress)
+    results = folds(cells)
+    everything = fold_plant(next(r for r in results if r.fold == "all"))
+    write_results(cells, results, ablation(everything), GRID_FILE, FOLDS_FILE)
+    candidates = ensemble_candidates()
+    drawn = grid_cells(points=candidates, executor=executor, progress=progress)
+    noise = loss_noise(everything)
+    members = select_ensemble(drawn, noise)
+    write_ensemble(members, noise, len(candidates), ENSEMBLE_FILE)
+    write_ensemble_cells(members_cells(drawn, members), ENSEMBLE_CELLS_FILE)
+
+
+def ensemble_plant(k: int, path=ENSEMBLE_FILE) -> Parameters:
+    """Plant `k` of the ensemble (`load_ensemble`); `TwinError` names the rows there are."""
+    plants = load_ensemble(path)
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < len(plants):
+        raise TwinError(f"plant must be a row of the flight twin's ensemble, 0 to "
+                        f"{len(plants) - 1}, got {k!r}")
+    return plants[int(k)]
 
 
 def members_cells(drawn: pd.DataFrame, members: pd.DataFrame) -> pd.DataFrame:
