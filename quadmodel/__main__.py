@@ -323,9 +323,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_land(args: argparse.Namespace) -> int:
-    from quadmodel.studies import landing_campaign as lc
-    from quadmodel.studies import twin
-    from quadmodel.studies.twin import load_twin
+    from quadmodel.studies import landing_campaign as lc, twin
 
     if args.one and (args.workers or args.scheduler):
         raise lc.LandingCampaignError("--one flies a single landing here; drop --workers "
@@ -353,9 +351,11 @@ def _cmd_land(args: argparse.Namespace) -> int:
                             thrust_compensation=not args.no_thrust_compensation)
     if args.ensemble:
         return _land_ensemble(args, setup)
-    base = load_twin() if args.plant is None else twin.ensemble_plant(args.plant)
+    base = twin.load_twin() if args.plant is None else twin.ensemble_plant(args.plant)
     params = (with_overrides(parse_assignments(args.set), base=base) if args.set
               else None if args.plant is None else base)
+    if args.latency:
+        params = lc.with_latency(base if params is None else params, args.latency)
     if args.one:
         result = lc.fly_landings(setup, [0], args.seed, params=params, record=[0])
         if args.plot is not None:
@@ -402,9 +402,13 @@ def _land_ensemble(args: argparse.Namespace, setup) -> int:
     """`land --ensemble`: `landing_results.ensemble_summary` of --runs on every plant."""
     from quadmodel.studies import landing_results, twin
 
+    from quadmodel.studies.landing_campaign import with_latency
+
     plants = twin.load_ensemble()
     if args.set:
         plants = [with_overrides(parse_assignments(args.set), base=q) for q in plants]
+    if args.latency:
+        plants = [with_latency(q, args.latency) for q in plants]
     with _landing_executor(args) as executor:
         rates, out = landing_results.ensemble_summary(
             setup, args.runs, args.seed, plants=plants, executor=executor,
@@ -541,6 +545,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="no ground-effect feed-forward in the supervised descent")
     land.add_argument("--ground-effect", default="cheeseman_bennett",
                       choices=["cheeseman_bennett", "sanchez_cuevas", "none"])
+    land.add_argument("--latency", type=float, default=0.0, metavar="S",
+                      help="seconds of stick latency added to the plant's (whole samples)")
     land.add_argument("--no-feedforward", action="store_true",
                       help="no platform velocity fed forward to the controller")
     land.add_argument("--no-thrust-compensation", action="store_true",

@@ -162,6 +162,9 @@ def test_the_flights_own_vicon_variance_is_not_refused():
     (("--ensemble", "--one"), "--one flies a single landing; --ensemble flies --runs"),
     (("--baseline", "--no-feedforward"), "--baseline is the ch. 15 descent"),
     (("--plant", "1", "--ensemble"), "not allowed with argument"),
+    (("--latency", "0.105"), "latency must be whole samples of T = 0.01 s (e.g. 0.1)"),
+    (("--latency", "-0.1"), "latency must be >= 0"),
+    (("--latency", "nan"), "latency must be"),
 ])
 def test_plant_and_system_flags_that_cannot_fly_are_refused_first(run_cli, no_flight, args,
                                                                   says):
@@ -182,7 +185,8 @@ def test_plant_and_system_flags_change_what_is_flown(run_cli):
         return json.loads(done.stdout)
 
     default = landed()
-    for args in (("--plant", "3"), ("--no-feedforward",), ("--no-thrust-compensation",)):
+    for args in (("--plant", "3"), ("--no-feedforward",), ("--no-thrust-compensation",),
+                 ("--latency", "0.3")):
         assert landed(*args) != default, args
     from quadmodel.studies.twin import load_ensemble
     member = lc.fly_landings(lc.LandingSetup(), [0], 2, params=load_ensemble()[3]).table
@@ -219,3 +223,13 @@ def test_land_ensemble_reports_every_plant_and_the_tenth_percentile(run_cli, mon
     assert out["plants"] == [(10 - k) / 10 for k in range(3)]        # plant k fails k of 10
     assert out["rate"] == pytest.approx(0.9)
     assert out["p10"]["plant"] == 2 and out["p10"]["rate"] == 0.8
+
+
+def test_latency_adds_whole_samples_to_the_plants_delay():
+    from quadmodel.studies.twin import load_twin
+
+    p = load_twin()
+    assert lc.with_latency(p, 0.1).delay_samples == p.delay_samples + 10
+    assert lc.with_latency(p, 0.0) == p
+    with pytest.raises(lc.LandingCampaignError, match="whole samples"):
+        lc.with_latency(p, 0.015)

@@ -85,7 +85,7 @@ from quadmodel.studies.twin import load_twin
 
 __all__ = ["LandingCampaignError", "MIN_SPEED", "MAX_SPEED", "TASKS", "CONTROLLERS",
            "START_OFFSET", "MASS_SPREAD", "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns",
-           "FIXED_SENSING", "flight_parameters", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
+           "FIXED_SENSING", "flight_parameters", "with_latency", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
            "summary", "figure_landing", "worker_pool"]
 
 #: What a run flies: a landing from tracking flight, or a take-off from the pad.
@@ -206,6 +206,21 @@ def flight_parameters(params: Parameters | None = None) -> Parameters:
             f"{1000 * Dropouts.mean_duration:g} ms), not these fields; other sensing is not "
             "modelled in the landing study yet: drop the --set")
     return p.replace(vicon_variance=FLIGHT_VICON_VARIANCE)
+
+
+def with_latency(p: Parameters, seconds: float) -> Parameters:
+    """`p` with `seconds` [s] of stick-to-thrust latency added to its pure delay
+    (`Parameters.delay_samples`); the simulator delays by whole samples, so `seconds` must
+    be a whole number of samples of ``p.T``."""
+    seconds = finite_number(seconds, "latency", LandingCampaignError, nonnegative=True)
+    samples = round(seconds / p.T)
+    if abs(samples * p.T - seconds) > 1e-9:
+        raise LandingCampaignError(f"latency must be whole samples of T = {p.T:g} s (e.g. "
+                                   f"{samples * p.T:g}), got {seconds:g} s")
+    try:
+        return p.replace(delay_samples=p.delay_samples + samples)
+    except ParameterError as exc:
+        raise LandingCampaignError(f"latency {seconds:g} s: {exc}") from None
 
 
 def _run_ids(runs) -> np.ndarray:
