@@ -7,25 +7,6 @@ import pytest
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
-def pytest_configure(config):
-    """A run with worker processes (``-n``), in the controlling process before any worker
-    starts: fly one short landing with each controller, so that numba compiles the
-    controllers', plant's and disturbances' kernels once and caches them on disk
-    (``cache=True``). Without it a fresh clone compiles the same kernels in every early
-    worker and notebook kernel side by side; with it they load them. Skipped in the
-    workers, in runs without workers and without numba."""
-    if hasattr(config, "workerinput") or not config.getoption("numprocesses", None):
-        return
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return
-    from quadmodel.studies import landing_campaign as lc
-
-    for controller in lc.CONTROLLERS:
-        lc.fly_landings(lc.LandingSetup(controller=controller, duration=0.5), [0], 0)
-
-
 @pytest.fixture(scope="session")
 def p():
     """The documented default parameters."""
