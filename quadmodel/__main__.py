@@ -337,18 +337,17 @@ def _cmd_land(args: argparse.Namespace) -> int:
     if args.take_off and args.baseline:
         raise lc.LandingCampaignError("--baseline is the ch. 15 descent; it has no take-off")
     if args.baseline and (args.no_feedforward or args.no_thrust_compensation):
-        raise lc.LandingCampaignError("--baseline is the ch. 15 descent with the printed "
-                                      "controller; --no-feedforward and "
-                                      "--no-thrust-compensation change the ch. 16 system")
+        raise lc.LandingCampaignError("--baseline is the ch. 15 descent; --no-feedforward "
+                                      "and --no-thrust-compensation are the ch. 16 system's")
     if args.ensemble and args.one:
         raise lc.LandingCampaignError("--one flies a single landing; --ensemble flies --runs "
                                       "on every plant: drop one")
     setup = lc.LandingSetup(speed=args.speed, controller=args.controller,
                             supervised=not args.baseline, compensate=not args.no_compensation,
-                            model=args.ground_effect,
-                            task="take-off" if args.take_off else "land",
+                            model=args.ground_effect, task="take-off" if args.take_off else "land",
                             feedforward=not args.no_feedforward,
-                            thrust_compensation=not args.no_thrust_compensation)
+                            thrust_compensation=not args.no_thrust_compensation,
+                            arena=args.arena)
     if args.ensemble:
         return _land_ensemble(args, setup)
     base = twin.load_twin() if args.plant is None else twin.ensemble_plant(args.plant)
@@ -545,6 +544,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="no ground-effect feed-forward in the supervised descent")
     land.add_argument("--ground-effect", default="cheeseman_bennett",
                       choices=["cheeseman_bennett", "sanchez_cuevas", "none"])
+    land.add_argument("--arena", type=float, default=2.0, metavar="METRES",
+                      help="side of the square the platform drives in (the report's: 2 m)")
     land.add_argument("--latency", type=float, default=0.0, metavar="S",
                       help="seconds of stick latency added to the plant's (whole samples)")
     land.add_argument("--no-feedforward", action="store_true",

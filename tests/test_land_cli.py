@@ -165,6 +165,7 @@ def test_the_flights_own_vicon_variance_is_not_refused():
     (("--latency", "0.105"), "latency must be whole samples of T = 0.01 s (e.g. 0.1)"),
     (("--latency", "-0.1"), "latency must be >= 0"),
     (("--latency", "nan"), "latency must be"),
+    (("--arena", "20"), "arena must be in [1, 10] m"),
 ])
 def test_plant_and_system_flags_that_cannot_fly_are_refused_first(run_cli, no_flight, args,
                                                                   says):
@@ -186,7 +187,7 @@ def test_plant_and_system_flags_change_what_is_flown(run_cli):
 
     default = landed()
     for args in (("--plant", "3"), ("--no-feedforward",), ("--no-thrust-compensation",),
-                 ("--latency", "0.3")):
+                 ("--latency", "0.3"), ("--arena", "4")):
         assert landed(*args) != default, args
     from quadmodel.studies.twin import load_ensemble
     member = lc.fly_landings(lc.LandingSetup(), [0], 2, params=load_ensemble()[3]).table

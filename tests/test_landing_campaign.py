@@ -163,3 +163,17 @@ def test_the_predictor_measures_one_set_of_platform_paths(monkeypatch):
         estimators.platform_statistics(T=p.T, speed=0.3)
     assert estimators.platform_frequency(T=p.T, paths=paths) == \
         estimators.platform_frequency(T=p.T, speed=0.3)
+
+
+def test_the_arena_bounds_the_platform_and_its_slowest_speed():
+    with pytest.raises(lc.LandingCampaignError, match=r"arena must be in \[1, 10\] m"):
+        lc.LandingSetup(arena=0.5)
+    assert lc.min_speed(4.0) == pytest.approx(2 * lc.MIN_SPEED, abs=1e-4)
+    with pytest.raises(lc.LandingCampaignError, match="wall of the 10 m arena"):
+        lc.LandingSetup(arena=10.0, speed=0.01)
+    # A 4 m arena: the platform drives beyond the 2 m arena's walls and stays inside its own.
+    runs = lc.fly_landings(lc.LandingSetup(arena=4.0, speed=0.6, duration=20.0), range(4), 0,
+                           record=range(4))
+    reach = max(float(np.max(np.abs(t[["pad_x", "pad_y"]].to_numpy())))
+                for t in runs.traces.values())
+    assert 1.0 < reach <= 2.0

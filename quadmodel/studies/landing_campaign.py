@@ -83,7 +83,7 @@ from quadmodel.studies.landing_guidance import (assumed_drag, assumed_thrust_gai
                                                 predictor_for, straight_window)
 from quadmodel.studies.twin import load_twin
 
-__all__ = ["LandingCampaignError", "MIN_SPEED", "MAX_SPEED", "TASKS", "CONTROLLERS",
+__all__ = ["LandingCampaignError", "min_speed", "MIN_SPEED", "ARENA_RANGE", "MAX_SPEED", "TASKS", "CONTROLLERS",
            "START_OFFSET", "MASS_SPREAD", "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns",
            "FIXED_SENSING", "flight_parameters", "with_latency", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
            "summary", "figure_landing", "worker_pool"]
@@ -98,11 +98,18 @@ START_OFFSET = 0.3
 MASS_SPREAD = 0.10
 #: [s] A take-off must reach the tracking height within this time.
 TAKE_OFF_TIMEOUT = 10.0
-#: [m/s] The slowest platform the predictor can be tuned for: its statistics
-#: (`estimators.platform_statistics`) need each path, which starts at the arena's centre, to
-#: reach a wall within its duration, and the farthest wall point, a corner, lies AREA/sqrt(2)
-#: away. Rounded up to 0.1 mm/s.
-MIN_SPEED = math.ceil(AREA / math.sqrt(2) / estimators.STATISTICS_DURATION * 1e4) / 1e4
+def min_speed(arena: float = AREA) -> float:
+    """[m/s] The slowest platform the predictor can be tuned for in the square `arena` [m]:
+    its statistics (`estimators.platform_statistics`) need each path, which starts at the
+    arena's centre, to reach a wall within its duration, and the farthest wall point, a
+    corner, lies ``arena / sqrt(2)`` away. Rounded up to 0.1 mm/s."""
+    return math.ceil(arena / math.sqrt(2) / estimators.STATISTICS_DURATION * 1e4) / 1e4
+
+
+#: [m/s] `min_speed` of the report's 2 m arena.
+MIN_SPEED = min_speed()
+#: [m] The arenas the study flies: from the report's 2 m (the Vicon volume) to 10 m.
+ARENA_RANGE = (1.0, 10.0)
 #: [m/s] The fastest platform of the study (the Create's top speed is 0.5 m/s).
 MAX_SPEED = 1.0
 #: Samples the platform path extends beyond the flight (the predictor's lead).
@@ -120,6 +127,7 @@ class LandingSetup:
     plain descent); `compensate` (ground-effect feed-forward); ground-effect `model`
     (`ground_effect.MODELS` or "none"); `task` ("land" or "take-off"); `duration` [s]
     (the touchdown deadline after the landing command, `landing.TIMEOUT`); `mass_spread`;
+    `arena` [m] (the side of the square the platform drives in, App. A.4.2's 2 m);
     `feedforward` and `thrust_compensation` (supervised only: the platform's estimated
     velocity fed forward against the identified drag; the collective scaled by the
     identified thrust gain; module docstring)."""
@@ -134,14 +142,21 @@ class LandingSetup:
     mass_spread: float = MASS_SPREAD
     feedforward: bool = True
     thrust_compensation: bool = True
+    arena: float = AREA
 
     def __post_init__(self):
+        finite_number(self.arena, "arena", LandingCampaignError, positive=True)
+        if not ARENA_RANGE[0] <= self.arena <= ARENA_RANGE[1]:
+            raise LandingCampaignError(f"arena must be in [{ARENA_RANGE[0]:g}, "
+                                       f"{ARENA_RANGE[1]:g}] m (the report's is {AREA:g} m), "
+                                       f"got {self.arena}")
         finite_number(self.speed, "speed", LandingCampaignError, nonnegative=True)
-        if not MIN_SPEED <= self.speed <= MAX_SPEED:
+        low = min_speed(self.arena)
+        if not low <= self.speed <= MAX_SPEED:
             raise LandingCampaignError(
-                f"speed must be in [{MIN_SPEED:g}, {MAX_SPEED:g}] m/s (the platform of Test 8 "
-                f"drives 0.3 m/s; slower than {MIN_SPEED:g} m/s no path of the predictor's "
-                f"statistics reaches a wall of the {AREA:g} m arena), got {self.speed}")
+                f"speed must be in [{low:g}, {MAX_SPEED:g}] m/s (the platform of Test 8 "
+                f"drives 0.3 m/s; slower than {low:g} m/s no path of the predictor's "
+                f"statistics reaches a wall of the {self.arena:g} m arena), got {self.speed}")
         if self.controller not in CONTROLLERS:
             raise LandingCampaignError(f"controller must be one of {CONTROLLERS}, got "
                                        f"{self.controller!r}")
@@ -239,11 +254,11 @@ def _draws(run: int, seed: int, setup: LandingSetup, T: float, duration: float):
     """Mass factor, platform path, vehicle start offset of one run (module docstring)."""
     g = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(run), 5)))
     mass = 1.0 + setup.mass_spread * (2.0 * g.random() - 1.0)
-    inner = 0.5 * AREA - 0.3
+    inner = 0.5 * setup.arena - 0.3
     start = g.uniform(-inner, inner, size=2)
     path_seed = int(g.integers(0, 2**31 - 1))
     angle, radius = g.uniform(-math.pi, math.pi), START_OFFSET * math.sqrt(g.random())
-    path = random_path(duration, path_seed, T, setup.speed, start=start)
+    path = random_path(duration, path_seed, T, setup.speed, start=start, area=setup.arena)
     offset = radius * np.array([math.cos(angle), math.sin(angle)])
     return mass, path, offset
 
@@ -331,7 +346,7 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
     sigma_v = math.sqrt(p0.vicon_variance)
     drop = np.stack([Dropouts().mask(int(r), seed, K, T) for r in ids])
 
-    pred, lead = predictor_for(p0, setup.controller, setup.speed, feedforward)
+    pred, lead = predictor_for(p0, setup.controller, setup.speed, feedforward, setup.arena)
     n = pred.Phi.shape[0]
     xf = np.zeros((B, 2, n))                          # x_hat(k|k-1) per axis
     xf[:, 0, 0], xf[:, 1, 0] = px[0][:, 0], px[1][:, 0]
@@ -377,11 +392,11 @@ def fly_landings(setup: LandingSetup | None = None, runs=1000, seed: int = 0, *,
         est_now = upd[:, :, 0]
         # The platform cannot leave its territory (App. A.4.2): a lead past the boundary
         # would fly the vehicle beyond the wall the platform stops at.
-        est_lead = np.clip(upd @ pred.F[0], -0.5 * AREA, 0.5 * AREA)
+        est_lead = np.clip(upd @ pred.F[0], -0.5 * setup.arena, 0.5 * setup.arena)
         xf = upd @ pred.Phi.T
         h_meas = -y[:, 2] - base
         if setup.supervised:
-            window = straight_window(upd[:, :, 0], upd[:, :, 1], setup.speed)
+            window = straight_window(upd[:, :, 0], upd[:, :, 1], setup.speed, setup.arena)
             # A vehicle that has touched down rests on the pad: contact holds from then on.
             new, cmd = landing.step_batch(state, t, est_now - y[:, :2], sigma, h_meas,
                                           on_pad, window)

@@ -36,23 +36,24 @@ class _Predictor:
     r: float
 
 
-def predictor_for(p: Parameters, controller: str, speed: float, feedforward: bool = False
-                  ) -> tuple[_Predictor, float]:
-    """The constant-velocity platform filter for platform `speed` (its intensity measured on
-    `estimators.platform_statistics` paths at that speed) and its lead [s]: the phase delay
+def predictor_for(p: Parameters, controller: str, speed: float, feedforward: bool = False,
+                  arena: float = AREA) -> tuple[_Predictor, float]:
+    """The constant-velocity platform filter for platform `speed` in the square `arena` [m]
+    (its intensity measured on `estimators.platform_statistics` paths at that speed and in
+    that arena) and its lead [s]: the phase delay
     of the printed `controller`'s tracking loop (with the velocity `feedforward` or without)
     at the platform's median velocity frequency (`estimators.loop_lag`, as notebook 16.2
     measures it). Memoised."""
-    return _predictor(p, controller, float(speed), bool(feedforward))
+    return _predictor(p, controller, float(speed), bool(feedforward), float(arena))
 
 
 @memo(16)
-def _predictor(p: Parameters, controller: str, speed: float, feedforward: bool
-               ) -> tuple[_Predictor, float]:
+def _predictor(p: Parameters, controller: str, speed: float, feedforward: bool,
+               arena: float) -> tuple[_Predictor, float]:
     from quadmodel.control import pid
     from quadmodel.control.closedloop import Loop
 
-    model, gain, omega = _platform_filter(p.T, speed)
+    model, gain, omega = _platform_filter(p.T, speed, arena)
     loop = (Loop(p).tracking("x", feedforward) if controller == "LQ"
             else pid.pid_closed_loop(p, feedforward)[0, 0])
     # With the feed-forward the loop may lead its reference by a few ms (PID x: -0.04 s):
@@ -63,11 +64,13 @@ def _predictor(p: Parameters, controller: str, speed: float, feedforward: bool
 
 
 @memo(8)      # the same for every plant of one sample time (an ensemble's plants)
-def _platform_filter(T: float, speed: float):
-    """The constant-velocity model of the platform at `speed`, its steady-state gain and
-    the platform's median velocity frequency [rad/s], measured on one set of the seeded
-    statistics paths (the same paths for both measures)."""
-    paths = estimators.statistics_paths(T=T, speed=speed)
+def _platform_filter(T: float, speed: float, arena: float):
+    """The constant-velocity model of the platform at `speed` in `arena`, its steady-state
+    gain and the platform's median velocity frequency [rad/s], measured on one set of the
+    seeded statistics paths (the same paths for both measures)."""
+    # The default arena's paths are drawn as before (no `area` argument): the same bits.
+    paths = (estimators.statistics_paths(T=T, speed=speed) if arena == AREA
+             else estimators.statistics_paths(T=T, speed=speed, area=arena))
     stats = estimators.platform_statistics(T=T, paths=paths)
     model = stats.models(T, FLIGHT_VICON_VARIANCE)["CV"]
     return (model, estimators.steady_state_gain(model),
@@ -90,13 +93,13 @@ def assumed_thrust_gain() -> float:
     return float(load_twin().thrust_gain)
 
 
-def straight_window(position, velocity, speed: float) -> np.ndarray:
+def straight_window(position, velocity, speed: float, arena: float = AREA) -> np.ndarray:
     """[s] How long each platform keeps its present straight motion, from its estimated
     `position` and `velocity` ``(B, 2)``: the time to reach the territory's boundary
-    (``+-AREA/2`` about the origin, App. A.4.2), where the random platform stops and turns
+    (``+-arena/2`` about the origin, App. A.4.2), where the random platform stops and turns
     (`platform.random_path`); 0 while it is estimated slower than half its `speed` (it is
     stopped or turning, and will leave in an unknown direction)."""
-    half = 0.5 * AREA
+    half = 0.5 * arena
     with np.errstate(divide="ignore", invalid="ignore"):
         to_wall = np.where(velocity > 0, (half - position) / velocity,
                            np.where(velocity < 0, (-half - position) / velocity, np.inf))

@@ -39,7 +39,8 @@ CAMPAIGNS = (*({"speed": v} for v in SPEEDS), {"speed": 0.3, "task": "take-off"}
 #: flight twin with these near-ground turbulence strengths (`Parameters.ge_turbulence`).
 TURBULENCE_CAMPAIGNS = tuple({"speed": 0.3, "supervised": s, "ge_turbulence": g}
                              for g in (0.0, 1.0, 3.0, 10.0) for s in (False, True))
-_KEYS = ("task", "speed", "supervised", "controller", "feedforward", "thrust_compensation")
+_KEYS = ("task", "speed", "supervised", "controller", "feedforward", "thrust_compensation",
+         "arena")
 #: The fields of a campaign that choose its plant rather than its setup (file columns).
 _PLANT_KEYS = ("ge_turbulence", "plant", "variant")
 #: Notebook 16.6's plant variants: the flight twin with the named additions set back to the
@@ -200,8 +201,12 @@ def campaign_runs(path, setup: LandingSetup, ge_turbulence: float | None = None,
     once per strength, plant or variant."""
     meta, frame = read_campaigns(path)
     mine = np.ones(len(frame), dtype=bool)
+    default = LandingSetup()
     for k in _KEYS:
-        mine &= (frame[k] == getattr(setup, k)).to_numpy()
+        if k in frame:
+            mine &= (frame[k] == getattr(setup, k)).to_numpy()
+        elif getattr(setup, k) != getattr(default, k):
+            mine[:] = False         # a file written before the field: its runs are at its default
     for k, wanted in zip(_PLANT_KEYS, (ge_turbulence, plant, variant)):
         if k in frame:
             if wanted is None:
