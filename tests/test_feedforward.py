@@ -162,3 +162,23 @@ def test_a_bad_velocity_reference_is_named(make, error, v_ref, match):
 def test_a_negative_assumed_drag_is_refused():
     with pytest.raises(lqc.LQControllerError, match="drag"):
         lqc.LQController(P, DESIGN, drag=-0.1)
+
+
+@pytest.mark.parametrize("gain", [0.0, -0.3, float("nan"), "high", True])
+def test_an_assumed_thrust_gain_must_be_a_positive_number(gain):
+    with pytest.raises(lqc.LQControllerError, match="thrust_gain"):
+        lqc.LQController(P, DESIGN, thrust_gain=gain)
+    with pytest.raises(pid.PIDError, match="thrust_gain"):
+        pid.PIDController(P, thrust_gain=gain)
+
+
+def test_the_assumed_thrust_gain_scales_the_collective_only():
+    """A third of the model's thrust slope: the collective's stick per newton triples, the
+    other sticks are unchanged."""
+    y, r = np.zeros(6), np.array([0.0, 0.0, -0.1, 0.0])
+    a, b = lqc.LQController(P, DESIGN), lqc.LQController(P, DESIGN, thrust_gain=1 / 3)
+    a.reset(y + [0.1, 0, 0, 0, 0, 0])
+    b.reset(y + [0.1, 0, 0, 0, 0, 0])
+    ua, ub = a.step(y, r), b.step(y, r)
+    assert ub[2] - b.s_hover == pytest.approx(3 * (ua[2] - a.s_hover))
+    assert np.array_equal(ua[[0, 1, 3]], ub[[0, 1, 3]])

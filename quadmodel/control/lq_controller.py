@@ -17,7 +17,7 @@ from quadmodel.control.signals import (check_finite_inputs, signal_array, step_i
                                        velocity_reference)
 from quadmodel.control import lq
 from quadmodel.model import forces, linear
-from quadmodel.model.parameters import Parameters
+from quadmodel.model.parameters import Parameters, finite_number
 from quadmodel.model.threads import split_rows
 
 try:
@@ -146,10 +146,8 @@ class LQController:
         self.yaw_scheduling = bool(yaw_scheduling)
         self.T = float(self.params.T)
         self.s_hover = float(forces.hover_stick(self.params))
-        if isinstance(thrust_gain, bool) or not (np.isfinite(thrust_gain) and thrust_gain > 0):
-            raise LQControllerError(f"thrust_gain must be a finite number > 0, got "
-                                    f"{thrust_gain!r}")
-        self.slope = float(forces.thrust_slope(self.s_hover, self.params)) * float(thrust_gain)
+        thrust_gain = finite_number(thrust_gain, "thrust_gain", LQControllerError, positive=True)
+        self.slope = float(forces.thrust_slope(self.s_hover, self.params)) * thrust_gain
         if not self.slope < 0:
             raise LQControllerError(f"thrust slope at hover must be negative, got {self.slope}")
         self._xhat: np.ndarray | None = None
@@ -276,11 +274,11 @@ def _lq_step_kernel(xhat, xi, y, r, vff, matrices, constants, u, sticks, xhat_ne
     """`LQController.step` for ``B`` vehicles, one at a time (compiled with numba).
 
     Inputs ``(B, .)`` C-contiguous: estimate, integrators, measurement, reference, velocity
-    feed-forward ``(B, 3)`` (earth frame); `matrices` ``(Ks, Kr, Ki, Phi, Gamma, L, H, Kff)``, `constants` ``[T, limit, S_hover, slope,
-    yaw_scheduling]``. Fills `u` (unsaturated), `sticks`, `xhat_next`, `xi_next`; returns
-    False, leaving the outputs undefined, if any input is non-finite. Vehicles ``lo..hi-1``
-    only (threads run disjoint ranges of one batch). Per vehicle the
-    operations are those of `LQController._step_numpy` with each matrix-vector product a
+    feed-forward ``(B, 3)`` (earth frame); `matrices` ``(Ks, Kr, Ki, Phi, Gamma, L, H,
+    Kff)``, `constants` ``[T, limit, S_hover, slope, yaw_scheduling]``. Fills `u`
+    (unsaturated), `sticks`, `xhat_next`, `xi_next`; returns False, leaving the outputs
+    undefined, if any input is non-finite. Vehicles ``lo..hi-1`` only (threads run disjoint
+    ranges of one batch). Per vehicle the operations are those of `LQController._step_numpy` with each matrix-vector product a
     sum over the columns in order, so a vehicle's numbers do not depend on its batch.
     """
     Ks, Kr, Ki, Phi, Gamma, L, H, Kff = matrices

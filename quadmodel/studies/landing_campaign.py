@@ -83,9 +83,10 @@ from quadmodel.studies.landing_guidance import (assumed_drag, assumed_thrust_gai
                                                 predictor_for, straight_window)
 from quadmodel.studies.twin import load_twin
 
-__all__ = ["LandingCampaignError", "min_speed", "MIN_SPEED", "ARENA_RANGE", "MAX_SPEED", "TASKS", "CONTROLLERS",
-           "START_OFFSET", "MASS_SPREAD", "TAKE_OFF_TIMEOUT", "LandingSetup", "LandingRuns",
-           "FIXED_SENSING", "flight_parameters", "with_latency", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
+__all__ = ["LandingCampaignError", "min_speed", "MIN_SPEED", "ARENA_RANGE", "MAX_SPEED",
+           "TASKS", "CONTROLLERS", "START_OFFSET", "MASS_SPREAD", "TAKE_OFF_TIMEOUT",
+           "LandingSetup", "LandingRuns", "FIXED_SENSING", "flight_parameters",
+           "with_latency", "fly_landings", "CHUNK", "run_landings", "SPEEDS", "sweep",
            "summary", "figure_landing", "worker_pool"]
 
 #: What a run flies: a landing from tracking flight, or a take-off from the pad.
