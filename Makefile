@@ -75,8 +75,8 @@ help:
 	@echo "                 .git/config), so a notebook saved with outputs still commits clean"
 	@echo "  make data      regenerate data/synthetic/*.csv (Appendix A.1, A.3, A.5 flights; seed 0)"
 	@echo "  make calibrate refit disturbances and delay on Table 14.1 -> data/calibrated/table_14_1_fit.toml"
-	@echo "  make landing-results  fly notebook 16.6's landing Monte Carlo (seed 0, ~10 min on 2 cores)"
-	@echo "                 -> data/landing/campaigns.csv, turbulence.csv, ensemble.csv, variants.csv,"
+	@echo "  make landing-results  fly notebook 16.6's landing Monte Carlo (seed 0, ~20 min on 2 cores)"
+	@echo "                 -> data/landing/campaigns.csv, turbulence.csv, ensemble.csv.gz, variants.csv,"
 	@echo "                 the code version in their header"
 	@echo "  make clean     remove build/ and the generated figures (keeps $(VENV))"
 
@@ -130,8 +130,8 @@ calibrate: venv
 	echo "make calibrate: $$(( $$(date +%s) - start )) s"
 
 # Computed output, committed: notebook 16.6's landing Monte Carlo of seed 0: 8 x 1000 runs,
-# 8 x 300 near-ground turbulence runs, 53 ensemble plants x 200 and 8 variants x 200
-# (deterministic, ~10 min on 2 cores); tests/test_landing_results.py re-flies slices.
+# 8 x 300 near-ground turbulence runs, 53 ensemble plants x 1000 and 8 variants x 200
+# (deterministic, ~20 min on 2 cores); tests/test_landing_results.py re-flies slices.
 landing-results: venv
 	$(PY) -c 'import multiprocessing as mp, concurrent.futures as cf; \
 	from quadmodel.studies import landing_results as LR; \
@@ -140,7 +140,7 @@ landing-results: venv
 	LR.write_campaigns("data/landing/campaigns.csv", 1000, 0, version=version, executor=pool); \
 	LR.write_campaigns("data/landing/turbulence.csv", 300, 0, version=version, executor=pool, \
 	                   campaigns=LR.TURBULENCE_CAMPAIGNS, name="TURBULENCE_CAMPAIGNS"); \
-	LR.write_campaigns("data/landing/ensemble.csv", 200, 0, version=version, executor=pool, \
+	LR.write_campaigns("data/landing/ensemble.csv.gz", 1000, 0, version=version, executor=pool, \
 	                   campaigns=LR.ensemble_campaigns(), name="ensemble_campaigns()"); \
 	LR.write_campaigns("data/landing/variants.csv", 200, 0, version=version, executor=pool, \
 	                   campaigns=LR.VARIANT_CAMPAIGNS, name="VARIANT_CAMPAIGNS")'

@@ -129,8 +129,8 @@ def _ch15_landings(p: Parameters) -> Computed:
 #: 0.3 m/s and the lower bound of its Wilson 95 % interval, at 0.5 m/s, of the take-off.
 LANDING_GOALS = {"0.3": (0.99, 0.98), "0.5": (0.95,), "take-off": (1.0,),
                  "p10": (0.99, 0.98)}
-#: The committed landings over the flight twin's ensemble (notebook 16.6.6, 200 per plant).
-ENSEMBLE_RESULTS = DATA / "landing" / "ensemble.csv"
+#: The committed landings over the flight twin's ensemble (notebook 16.6.6, 1000 per plant).
+ENSEMBLE_RESULTS = DATA / "landing" / "ensemble.csv.gz"
 
 
 @memo(4)      # the file at the default plant, else 3000 simulated landings
@@ -153,7 +153,7 @@ def _ensemble_headline(p: Parameters) -> Computed:
     `ENSEMBLE_RESULTS`) falls short of the goal at 0.3 m/s (`LANDING_GOALS` "p10"):
     ``max(0, goal - rate)`` and of its Wilson lower bound; the input tolerance is the rate's
     distance to that bound. The ensemble is of the report's parameters: for others none is
-    computed (its 10,600 landings take several minutes)."""
+    computed (its 53,000 landings take about half an hour)."""
     from quadmodel.studies.landing_results import ensemble_rates, percentile_plant
 
     if p != Parameters():

@@ -89,9 +89,14 @@ def test_the_turbulence_file_reflies():
 
 
 @pytest.mark.slow
-def test_write_campaigns_round_trips_through_read_and_campaign_runs(tmp_path):
-    path, fields = tmp_path / "campaigns.csv", LR.CAMPAIGNS[2]
+@pytest.mark.parametrize("name", ["campaigns.csv", "campaigns.csv.gz"])
+def test_write_campaigns_round_trips_through_read_and_campaign_runs(tmp_path, name):
+    path, fields = tmp_path / name, LR.CAMPAIGNS[2]
     LR.write_campaigns(path, 3, 5, version="abc1234", campaigns=(fields,))
+    if name.endswith(".gz"):          # compressed without a time stamp: the same bytes again
+        again = tmp_path / f"again-{name}"
+        LR.write_campaigns(again, 3, 5, version="abc1234", campaigns=(fields,))
+        assert again.read_bytes() == path.read_bytes()
     meta, table = LR.read_campaigns(path)
     assert meta == {"landing campaigns of notebook 16.6 (landing_results.CAMPAIGNS)": "",
                     "command": "make landing-results (landing_results.write_campaigns)",
@@ -180,12 +185,12 @@ def test_the_scorecard_reads_ch_15_from_the_file_at_the_default_plant(campaigns)
 def test_the_ensemble_file_holds_every_plant_and_a_slice_reflies():
     from quadmodel.studies import twin
 
-    path = RESULTS.parent / "ensemble.csv"
+    path = RESULTS.parent / "ensemble.csv.gz"
     meta, table = LR.read_campaigns(path)
     n = len(twin.load_ensemble_table())
-    assert meta["runs"] == "200" and meta["code version"]
-    assert sorted(table["plant"].unique()) == list(range(n)) and len(table) == 200 * n
-    setup, plant, runs = LC.LandingSetup(speed=0.3), 7, range(180, 200)
+    assert meta["runs"] == "1000" and meta["code version"]
+    assert sorted(table["plant"].unique()) == list(range(n)) and len(table) == 1000 * n
+    setup, plant, runs = LC.LandingSetup(speed=0.3), 7, range(980, 1000)
     mine = LR.campaign_runs(path, setup, plant=plant).table.iloc[runs.start:runs.stop]
     flown = LC.fly_landings(setup, runs, 0, params=twin.load_ensemble()[plant]).table
     mine = mine[list(flown.columns)].reset_index(drop=True)
@@ -238,7 +243,7 @@ def test_the_scorecards_headline_is_the_committed_ensembles_tenth_percentile_pla
     from quadmodel import study_claims
     from quadmodel.model.parameters import Parameters
 
-    pick = LR.percentile_plant(LR.ensemble_rates(RESULTS.parent / "ensemble.csv"))
+    pick = LR.percentile_plant(LR.ensemble_rates(RESULTS.parent / "ensemble.csv.gz"))
     got = study_claims.ENTRIES["ch-16-landings-p10"](Parameters())
     assert got.value == pytest.approx([max(0.0, 0.99 - pick["rate"]),
                                         max(0.0, 0.98 - pick["low"])])

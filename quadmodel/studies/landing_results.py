@@ -1,5 +1,5 @@
 """The committed, seeded landing Monte Carlo of notebook 16.6: its campaigns, and the files
-``data/landing/campaigns.csv``, ``turbulence.csv``, ``ensemble.csv`` and ``variants.csv``
+``data/landing/campaigns.csv``, ``turbulence.csv``, ``ensemble.csv.gz`` and ``variants.csv``
 that `make landing-results` writes; `ensemble_rates` and `percentile_plant` read the
 headline of the ensemble (its 10th-percentile plant).
 
@@ -12,6 +12,7 @@ back as `landing_campaign.fly_landings` flew them.
 
 from __future__ import annotations
 
+import gzip
 from dataclasses import dataclass
 
 import numpy as np
@@ -168,14 +169,21 @@ def write_campaigns(path, runs=1000, seed: int = 0, *, version: str, executor=No
                     campaigns=CAMPAIGNS, name: str = "CAMPAIGNS") -> None:
     """`campaign_tables` of `campaigns` (called `name` in the header) as CSV at `path`, after
     ``#`` lines naming the command, the seed, the runs and the code `version` (a git commit)
-    that made it. Floats are written round-trip exact: a re-run slice compares bit for bit."""
+    that made it. Floats are written round-trip exact: a re-run slice compares bit for bit.
+    A `path` ending in ``.gz`` is gzip-compressed, without a time stamp (the same bytes on
+    every run)."""
     frame = campaign_tables(runs, seed, executor=executor, campaigns=campaigns)
     head = (f"# landing campaigns of notebook 16.6 (landing_results.{name})\n"
             f"# command: make landing-results (landing_results.write_campaigns)\n"
             f"# seed: {int(seed)}\n# runs: {int(runs)}\n# code version: {version}\n")
-    with open(path, "w") as f:
-        f.write(head)
-        frame.to_csv(f, index=False, float_format="%.17g")
+    text = head + frame.to_csv(index=False, float_format="%.17g")
+    if str(path).endswith(".gz"):
+        with open(path, "wb") as raw, gzip.GzipFile(filename="", mode="wb", fileobj=raw,
+                                                    mtime=0) as f:
+            f.write(text.encode())
+    else:
+        with open(path, "w") as f:
+            f.write(text)
 
 
 def read_campaigns(path) -> tuple[dict, pd.DataFrame]:
@@ -183,7 +191,7 @@ def read_campaigns(path) -> tuple[dict, pd.DataFrame]:
     `write_campaigns` file (files written before this module existed name
     ``landing_campaign`` in their header; the fields are read the same)."""
     meta = {}
-    with open(path) as f:
+    with (gzip.open(path, "rt") if str(path).endswith(".gz") else open(path)) as f:
         for line in f:
             if not line.startswith("#"):
                 break
