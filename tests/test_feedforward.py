@@ -91,12 +91,28 @@ def test_the_pid_feedforward_gains_hold_the_tilt_against_drag():
         pid.pid_feedforward(P, drag=-1.0)
 
 
-@pytest.mark.parametrize("make", [lambda: lqc.LQController(P, DESIGN, drag=0.4),
-                                  lambda: pid.PIDController(P, drag=0.4)],
-                         ids=["LQ", "PID"])
-def test_zero_feedforward_is_the_report_controller_bit_for_bit(path, make, flight_signals):
+#: Per controller: its module, the name of its compiled step, the report's controller and
+#: one whose feed-forward assumes the twin's drag.
+CONTROLLERS = {
+    "LQ": (lqc, "_lq_step_compiled", lambda: lqc.LQController(P, DESIGN),
+           lambda: lqc.LQController(P, DESIGN, drag=0.4)),
+    "PID": (pid, "_pid_step_compiled", lambda: pid.PIDController(P),
+            lambda: pid.PIDController(P, drag=0.4))}
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
+@pytest.mark.parametrize("which", list(CONTROLLERS))
+def test_zero_feedforward_is_the_report_controller_bit_for_bit(monkeypatch, flight_signals,
+                                                                which, compiled):
+    """A controller whose feed-forward assumes a drag, fed a zero velocity, steps exactly as
+    the report's controller (no `v_ref`), on either path."""
+    module, name, report, fed = CONTROLLERS[which]
+    if compiled and getattr(module, name) is None:
+        pytest.skip("numba is not installed")
+    if not compiled:
+        monkeypatch.setattr(module, name, None)
     y, r = flight_signals(K=120, B=3)
-    a, b = make(), make()
+    a, b = report(), fed()
     a.reset(y[0])
     b.reset(y[0])
     for yk, rk in zip(y, r):
@@ -104,42 +120,24 @@ def test_zero_feedforward_is_the_report_controller_bit_for_bit(path, make, fligh
     assert np.array_equal(a.integrators, b.integrators)
 
 
-COMPILED_STEP = (lqc, "_lq_step_compiled")
-
-
-def test_compiled_and_numpy_lq_steps_agree_with_feedforward(monkeypatch, flight_signals):
-    if lqc._lq_step_compiled is None:
+@pytest.mark.parametrize("which", list(CONTROLLERS))
+def test_compiled_and_numpy_steps_agree_with_feedforward(monkeypatch, flight_signals, which):
+    module, name, _, fed = CONTROLLERS[which]
+    kernel = getattr(module, name)
+    if kernel is None:
         pytest.skip("numba is not installed")
     y, r = flight_signals(K=200, B=3)
     v = np.random.default_rng(3).normal(0.0, 0.3, (len(y), 3, 3))
-    a, b = lqc.LQController(P, DESIGN, drag=0.4), lqc.LQController(P, DESIGN, drag=0.4)
+    a, b = fed(), fed()
     a.reset(y[0])
     b.reset(y[0])
-    kernel = lqc._lq_step_compiled
     for yk, rk, vk in zip(y, r, v):
         ua = a.step(yk, rk, vk)
-        monkeypatch.setattr(lqc, "_lq_step_compiled", None)
+        monkeypatch.setattr(module, name, None)
         ub = b.step(yk, rk, vk)
-        monkeypatch.setattr(lqc, "_lq_step_compiled", kernel)
+        monkeypatch.setattr(module, name, kernel)
         np.testing.assert_allclose(ua, ub, rtol=1e-11, atol=1e-11)
     assert not np.allclose(v, 0.0)
-
-
-def test_compiled_and_numpy_pid_steps_agree_with_feedforward(monkeypatch, flight_signals):
-    if pid._pid_step_compiled is None:
-        pytest.skip("numba is not installed")
-    y, r = flight_signals(K=200, B=3)
-    v = np.random.default_rng(4).normal(0.0, 0.3, (len(y), 3, 3))
-    a, b = pid.PIDController(P, drag=0.4), pid.PIDController(P, drag=0.4)
-    a.reset(y[0])
-    b.reset(y[0])
-    kernel = pid._pid_step_compiled
-    for yk, rk, vk in zip(y, r, v):
-        ua = a.step(yk, rk, vk)
-        monkeypatch.setattr(pid, "_pid_step_compiled", None)
-        ub = b.step(yk, rk, vk)
-        monkeypatch.setattr(pid, "_pid_step_compiled", kernel)
-        np.testing.assert_allclose(ua, ub, rtol=1e-11, atol=1e-11)
 
 
 @pytest.mark.parametrize("make, error", [(lambda: lqc.LQController(P, DESIGN),

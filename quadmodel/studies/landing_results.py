@@ -87,12 +87,14 @@ def ensemble_rates(path) -> pd.DataFrame:
     if "plant" not in frame:
         raise LandingCampaignError(f"{path} holds no ensemble runs (no plant column): "
                                    "write it from landing_results.ensemble_campaigns()")
-    rows = []
-    for plant, runs in frame.groupby("plant", sort=True):
-        r = landing.success_rate(int(runs["success"].sum()), len(runs))
-        rows.append(dict(plant=int(plant), runs=r.runs, successes=r.successes,
-                         rate=r.rate, low=r.low, high=r.high))
-    return pd.DataFrame(rows)
+    return pd.DataFrame([_rate_row(plant, landing.success_rate(int(runs["success"].sum()),
+                                                                len(runs)))
+                         for plant, runs in frame.groupby("plant", sort=True)])
+
+
+def _rate_row(plant, r: landing.SuccessRate) -> dict:
+    return dict(plant=int(plant), runs=r.runs, successes=r.successes, rate=r.rate,
+                low=r.low, high=r.high)
 
 
 #: The percentile of the plants a landing claim stands on (issue 19: the 10th).
@@ -121,8 +123,7 @@ def ensemble_summary(setup: LandingSetup, runs: int, seed: int = 0, *, plants=No
     rows = []
     for k, q in enumerate(plants):
         r = run_landings(setup, runs, seed, params=q, executor=executor).rate
-        rows.append(dict(plant=k, runs=r.runs, successes=r.successes, rate=r.rate,
-                         low=r.low, high=r.high))
+        rows.append(_rate_row(k, r))
         if progress is not None:
             progress(k, r)
     rates = pd.DataFrame(rows)
